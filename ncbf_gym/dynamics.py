@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from ncbf_gym.errors import InputError
 from ncbf_gym.params import ACCParams
 
 __all__ = ["resistance", "drift", "input_gain", "step", "DEFAULT_SUBSTEPS"]
@@ -50,9 +51,13 @@ def input_gain(params: ACCParams) -> tuple[float, float]:
 
 
 def _accel(v: np.ndarray, u: np.ndarray, params: ACCParams) -> np.ndarray:
-    """Ego acceleration [m/s^2] with the speed clamped at 0 inside the resistance."""
+    """Ego acceleration [m/s^2], the speed clamped at 0 inside the resistance.
+
+    Coulomb friction ``r0`` acts whenever the car moves or pulls away (``u > r0``).
+    """
     vc = np.maximum(v, 0.0)
-    return (u - (params.r0 * np.sign(vc) + params.r1 * vc + params.r2 * vc * vc)) / params.M
+    coulomb = params.r0 * ((vc > 0.0) | (u > params.r0))
+    return (u - (coulomb + params.r1 * vc + params.r2 * vc * vc)) / params.M
 
 
 def step(
@@ -84,8 +89,10 @@ def step(
         travelled [m], as float64 arrays of the broadcast shape.
     """
     dt = params.dt if dt is None else float(dt)
-    if substeps < 1:
-        raise ValueError(f"substeps={substeps!r} must be >= 1")
+    if not (np.isfinite(dt) and dt > 0):
+        raise InputError(f"dt={dt!r} is invalid: expected a finite period > 0 [s]")
+    if isinstance(substeps, bool) or not isinstance(substeps, (int, np.integer)) or substeps < 1:
+        raise InputError(f"substeps={substeps!r} is invalid: expected an integer >= 1")
     v, z, v_lead, u = np.broadcast_arrays(
         *(np.asarray(a, dtype=np.float64) for a in (v, z, v_lead, u))
     )

@@ -123,6 +123,8 @@ class SafetyFilter:
         self.clf = bool(clf)
         self.on_failure = choice("on_failure", on_failure, ON_FAILURE)
         self.params = ACCParams.coerce(params)
+        if not (isinstance(hocbf_gains, (tuple, list)) and len(hocbf_gains) == 2):
+            raise ConfigError(f"hocbf_gains={hocbf_gains!r} is invalid: expected (p1, p2) [1/s]")
         gains = {
             "hocbf_gains[0]": hocbf_gains[0],
             "hocbf_gains[1]": hocbf_gains[1],
@@ -131,7 +133,8 @@ class SafetyFilter:
             "guard_gain": guard_gain,
         }
         for name, value in gains.items():
-            if not (isinstance(value, (int, float)) and np.isfinite(value) and value > 0):
+            real = isinstance(value, (int, float, np.integer, np.floating))
+            if isinstance(value, bool) or not (real and np.isfinite(value) and value > 0):
                 raise ConfigError(f"{name}={value!r} is invalid: expected a finite value > 0")
         self.hocbf_gains = (float(hocbf_gains[0]), float(hocbf_gains[1]))
         self.headway_time = float(headway_time)
@@ -166,10 +169,14 @@ class SafetyFilter:
         return None
 
     def barrier_gain(self) -> float:
-        """Class-K gain of the barrier row [1/s]."""
-        return {"ncbf": self.params.K, "hocbf": self.hocbf_gains[1]}.get(
-            self.barrier, self.headway_gain
-        )
+        """Class-K gain of the barrier row [1/s] (0.0 for ``barrier="none"``: no row)."""
+        gains = {
+            "ncbf": self.params.K,
+            "hocbf": self.hocbf_gains[1],
+            "headway": self.headway_gain,
+            "none": 0.0,
+        }
+        return gains[self.barrier]
 
     def reference(self, v) -> np.ndarray:
         """The paper's reference input ``u_ref = Fr(v)`` [N] (eq. 35)."""
@@ -267,11 +274,14 @@ class SafetyFilter:
                     viol = qp.violation_at(i, float(x[0]), float(x[1]))
                     if not viol <= VERIFY_TOL:
                         reason = f"returned a point violating a constraint by {viol:.3g}"
-            elif word == "infeasible":
-                if exact.feasible[i]:
-                    reason = "reported infeasible a QP whose feasible interval is not empty"
+            elif exact.feasible[i]:
+                reason = (
+                    "reported infeasible a QP whose feasible interval is not empty"
+                    if word == "infeasible"
+                    else f"status {word!r}"
+                )
             else:
-                reason = f"status {word!r}"
+                word = "infeasible"  # no point from the backend, and none exists
             if reason is not None:
                 if self.on_failure == "raise":
                     raise SolverError(

@@ -351,18 +351,25 @@ class QPBackend:
 class ProxsuiteBackend(QPBackend):
     """ProxQP's dense solver through proxsuite, one object kept and updated per call.
 
-    Settings measured on this QP (DESIGN.md section 2): ``eps_abs = 1e-9``, ``eps_rel = 0``,
-    the duality-gap check on, and a cold re-solve (a fresh object) whenever the warm
-    solve does not report "solved", since a warm object can stay stuck after a large jump
-    in state.
+    Settings measured on this QP (DESIGN.md section 2): ``eps_abs = 1e-9`` and
+    ``eps_rel = 1e-12`` on the residuals and on the duality gap (the duality-gap check
+    on). A warm solve (the kept object, updated in place) that does not report "solved"
+    is re-solved cold (a fresh object), since a warm object can stay stuck after a large
+    jump in state. At its default infeasibility threshold (1e-4) ProxQP calls some
+    feasible problems with a CLF slack of ~10^3 m^2/s^3 infeasible, while a tight
+    threshold makes truly infeasible problems run to the iteration limit; so an
+    "infeasible" verdict is checked by one more cold solve with thresholds of 1e-12 and
+    at most ``verify_iter`` iterations, which either finds the solution or confirms it.
 
     Args:
         eps_abs: Absolute tolerance on the primal and dual residuals and the duality gap.
+        eps_rel: Relative tolerance on the same.
+        verify_iter: Iteration limit of the solve that checks an "infeasible" verdict.
     """
 
     name = "proxsuite"
 
-    def __init__(self, eps_abs: float = 1e-9) -> None:
+    def __init__(self, eps_abs: float = 1e-9, eps_rel: float = 1e-12, verify_iter: int = 100):
         try:
             import proxsuite
         except ImportError as exc:  # pragma: no cover - proxsuite is a core dependency
@@ -371,20 +378,26 @@ class ProxsuiteBackend(QPBackend):
             ) from exc
         self._proxqp = proxsuite.proxqp
         self.eps_abs = float(eps_abs)
+        self.eps_rel = float(eps_rel)
+        self.verify_iter = int(verify_iter)
         self._qp = None
         self._n_in = -1
         self.cold_restarts = 0
 
-    def _new(self, n_in: int):
+    def _new(self, n_in: int, strict: bool = False):
         qp = self._proxqp.dense.QP(2, 0, n_in)
         s = qp.settings
         s.eps_abs = self.eps_abs
-        s.eps_rel = 0.0
+        s.eps_rel = self.eps_rel
         s.check_duality_gap = True
         s.eps_duality_gap_abs = self.eps_abs
-        s.eps_duality_gap_rel = 0.0
+        s.eps_duality_gap_rel = self.eps_rel
         s.max_iter = 10_000
         s.verbose = False
+        if strict:
+            s.eps_primal_inf = 1e-12
+            s.eps_dual_inf = 1e-12
+            s.max_iter = self.verify_iter
         return qp
 
     def _run(self, qp, P, q, G, h, init: bool) -> tuple[np.ndarray | None, str]:
@@ -408,10 +421,13 @@ class ProxsuiteBackend(QPBackend):
             x, status = self._run(self._qp, P, q, G, h, init=False)
             if status == "solved":
                 return x, status
-        # Cold: a fresh object, initialised from scratch.
-        self.cold_restarts += self._qp is not None
+            self.cold_restarts += 1
         self._qp, self._n_in = self._new(n_in), n_in
-        return self._run(self._qp, P, q, G, h, init=True)
+        x, status = self._run(self._qp, P, q, G, h, init=True)
+        if status != "infeasible":
+            return x, status
+        x, strict_status = self._run(self._new(n_in, strict=True), P, q, G, h, init=True)
+        return (x, strict_status) if strict_status == "solved" else (None, "infeasible")
 
 
 class QpsolversBackend(QPBackend):
@@ -430,7 +446,9 @@ class QpsolversBackend(QPBackend):
         import qpsolvers
 
         self._qpsolvers = qpsolvers
-        known = sorted(set(qpsolvers.dense_solvers) | set(qpsolvers.sparse_solvers))
+        known = sorted(
+            n[: -len("_solve_qp")] for n in dir(qpsolvers.solvers) if n.endswith("_solve_qp")
+        )
         if solver not in known:
             raise ConfigError(
                 f"unknown solver {solver!r}; valid choices are ['analytic', 'proxsuite'] or a "

@@ -1,0 +1,180 @@
+"""SafetyFilter: results, fault handling of numeric backends, bad input, and safety counts."""
+
+import numpy as np
+import pytest
+from helpers import random_states
+
+from ncbf_gym import ConfigError, InputError, NCBFError, SafetyFilter, SolverError
+from ncbf_gym.dynamics import step
+from ncbf_gym.filter import INTERVENTION_TOL
+from ncbf_gym.qp import QPBackend
+
+
+def test_scalar_in_scalar_out_and_fields(params):
+    res = SafetyFilter().certify(20.0, 100.0, 13.89, 1000.0)
+    assert isinstance(res.u, float) and isinstance(res.feasible, bool)
+    assert isinstance(res.active, str) and isinstance(res.status, str)
+    assert res.u == 1000.0 and not res.intervened and res.active == "none"
+    assert res.status == "optimal" and res.slack == 0.0 and not res.fallback
+
+
+def test_safe_reference_passes_untouched_and_unsafe_one_is_corrected(params):
+    f = SafetyFilter()
+    v, z, vl, u = random_states(5000, seed=3)
+    res = f.certify(v, z, vl, u)
+    assert np.all(np.isfinite(res.u))
+    assert np.all((res.u >= params.u_min) & (res.u <= params.u_max))
+    np.testing.assert_array_equal(res.intervened, np.abs(res.u - u) > INTERVENTION_TOL)
+    untouched = ~res.intervened
+    np.testing.assert_array_equal(res.u[untouched], u[untouched])
+    assert set(res.active[untouched].tolist()) == {"none"}
+    assert res.intervened.sum() > 500 and untouched.sum() > 500
+    assert set(res.active.tolist()) <= {"barrier", "guard", "input", "speed", "none"}
+
+
+def test_infeasible_fallback_brakes_at_the_input_limit(params):
+    # 30 m/s, 12 m behind a stopped car: no input can satisfy the barrier rows.
+    res = SafetyFilter().certify(30.0, 12.0, 0.0, params.u_max)
+    assert not res.feasible and res.fallback and res.status == "infeasible"
+    assert res.u == pytest.approx(params.u_min)
+    assert res.active == "input"
+
+
+def test_paper_controller_is_the_qp_with_clf_and_no_guard(params):
+    f = SafetyFilter.paper()
+    assert (f.barrier, f.guard, f.clf) == ("ncbf", None, True)
+    res = f.certify(10.0, 100.0, 13.89, f.reference(10.0))
+    assert res.feasible and res.slack > 0 and res.u == pytest.approx(params.u_max)
+
+
+# ---------------------------------------------------------------------- backend faults
+class FakeBackend(QPBackend):
+    name = "fake"
+
+    def __init__(self, mode):
+        self.mode = mode
+
+    def solve(self, P, q, G, h):
+        if self.mode == "raise":
+            raise RuntimeError("boom")
+        if self.mode == "none":
+            return None, "solved"
+        if self.mode == "nan":
+            return np.array([np.nan, 0.0]), "solved"
+        if self.mode == "violate":
+            return np.array([1e3, 0.0]), "solved"  # 1000 m/s^2: far outside every row
+        if self.mode == "shape":
+            return np.array([0.0]), "solved"
+        if self.mode == "status":
+            return np.array([0.0, 0.0]), "max_iter_reached"
+        if self.mode == "infeasible":
+            return None, "infeasible"
+        raise AssertionError(self.mode)
+
+
+@pytest.mark.parametrize(
+    ("mode", "reason"),
+    [
+        ("raise", "raised: RuntimeError: boom"),
+        ("none", "instead of a point"),
+        ("nan", "non-finite point"),
+        ("violate", "violating a constraint"),
+        ("shape", "instead of a point of shape"),
+        ("status", "status 'max_iter_reached'"),
+        ("infeasible", "reported infeasible a QP"),
+    ],
+)
+def test_faulty_backend_is_caught_and_the_exact_solution_used(params, mode, reason):
+    v, z, vl, u = random_states(50, seed=5)
+    exact = SafetyFilter().certify(v, z, vl, u)
+    res = SafetyFilter(solver=FakeBackend(mode)).certify(v, z, vl, u)
+    feasible = exact.feasible
+    status = res.status[feasible].astype(str)
+    assert all(s.startswith("failed: ") and reason in s for s in status), set(status.tolist())
+    np.testing.assert_array_equal(res.u, exact.u)  # the faulty point is never applied
+    with pytest.raises(SolverError, match=reason.split(":")[0]):
+        SafetyFilter(solver=FakeBackend(mode), on_failure="raise").certify(
+            v[feasible], z[feasible], vl[feasible], u[feasible]
+        )
+
+
+def test_backend_that_agrees_on_infeasibility_is_not_a_failure(params):
+    res = SafetyFilter(solver=FakeBackend("infeasible")).certify(30.0, 12.0, 0.0, params.u_max)
+    assert res.status == "infeasible" and res.fallback and res.u == pytest.approx(params.u_min)
+
+
+# ---------------------------------------------------------------------- bad input
+@pytest.mark.parametrize(
+    ("kwargs", "match"),
+    [
+        ({"barrier": "cbf"}, r"unknown barrier 'cbf'; valid choices are \['ncbf', 'hocbf'"),
+        ({"guard": "brake"}, r"unknown guard 'brake'; valid choices are \['braking', None\]"),
+        ({"solver": "gurobi_typo"}, r"unknown solver 'gurobi_typo'; valid choices"),
+        ({"clf": "yes"}, r"clf='yes' is invalid"),
+        ({"params": {"M": -1.0}}, r"ACCParams.M=-1.0"),
+        ({"hocbf_gains": (0.5,)}, r"hocbf_gains=\(0.5,\) is invalid"),
+        ({"guard_gain": float("nan")}, r"guard_gain=nan is invalid"),
+        ({"on_failure": "ignore"}, r"unknown on_failure 'ignore'"),
+    ],
+)
+def test_bad_configuration(kwargs, match):
+    with pytest.raises(ConfigError, match=match):
+        SafetyFilter(**kwargs)
+
+
+def test_solver_that_qpsolvers_knows_but_is_not_installed_says_what_to_install():
+    import qpsolvers
+
+    from ncbf_gym import SolverUnavailableError
+
+    known = {n[: -len("_solve_qp")] for n in dir(qpsolvers.solvers) if n.endswith("_solve_qp")}
+    missing = sorted(known - set(qpsolvers.available_solvers))
+    if not missing:
+        pytest.skip("every qpsolvers backend is installed")
+    with pytest.raises(SolverUnavailableError, match="pip install"):
+        SafetyFilter(solver=missing[0])
+
+
+@pytest.mark.parametrize(
+    ("args", "match"),
+    [
+        ((float("nan"), 50.0, 10.0, 0.0), "v must be finite"),
+        ((10.0, float("inf"), 10.0, 0.0), "z must be finite"),
+        ((10.0, 50.0, 10.0, float("nan")), "u_ref must be finite"),
+        ((-1.0, 50.0, 10.0, 0.0), r"v must be >= 0"),
+        ((10.0, 50.0, -3.0, 0.0), r"v_lead must be >= 0"),
+        ((np.ones(3), np.ones(2), 10.0, 0.0), r"shapes do not broadcast"),
+        (("fast", 50.0, 10.0, 0.0), "not a real number"),
+    ],
+)
+def test_bad_input_raises_a_clear_error(args, match):
+    with pytest.raises(InputError, match=match) as info:
+        SafetyFilter().certify(*args)
+    assert isinstance(info.value, NCBFError)
+
+
+# ---------------------------------------------------------------------- safety counts
+def _full_throttle_episodes(guard, params, n=400, seed=0):
+    """``n`` episodes of 30 s: full-throttle nominal, constant lead, v(0) ~ U[0, 30] m/s."""
+    rng = np.random.default_rng(seed)
+    v = rng.uniform(0.0, 30.0, n)
+    z = np.full(n, params.z0)
+    f = SafetyFilter("ncbf", guard=guard, params=params)
+    collided = np.zeros(n, dtype=bool)
+    violated = np.zeros(n, dtype=bool)
+    infeasible = 0
+    for _ in range(300):
+        res = f.certify(v, z, params.vf, np.full(n, params.u_max))
+        infeasible += int(np.sum(~res.feasible & ~collided))
+        v, z, _ = step(v, z, params.vf, res.u, params)
+        collided |= z <= 0
+        violated |= z < params.a0
+    return int(collided.sum()), int(violated.sum()), infeasible
+
+
+def test_paper_ncbf_alone_is_not_a_safe_filter_but_the_braking_guard_is(params):
+    """DESIGN.md section 2: an independent implementation found 64 of 400 collisions."""
+    collisions, violations, infeasible = _full_throttle_episodes(None, params)
+    assert collisions > 20 and violations >= collisions and infeasible > 0
+    collisions, violations, infeasible = _full_throttle_episodes("braking", params)
+    assert (collisions, violations, infeasible) == (0, 0, 0)
