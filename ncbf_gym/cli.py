@@ -122,6 +122,13 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
         "  steady gap: "
         + ", ".join(f"{k} {g['min']:.2f}-{g['max']:.2f} m" for k, g in gaps.items())
     )
+    check = json.loads(paths["filter_check"].read_text())
+    for name, c in check.items():
+        lines.append(
+            f"  filter check (full throttle, {name}): {c['collisions']}/{c['episodes']} "
+            f"episodes collided, {c['violations']} below a0, "
+            f"{c['infeasible_steps']} infeasible steps"
+        )
     lines += [f"  wrote {path}" for path in paths.values()]
     _write(lines)
     return 0

@@ -334,6 +334,51 @@ def write_results(
     return paths
 
 
+def filter_check(
+    params: ACCParams | dict | None = None,
+    *,
+    episodes: int = 400,
+    seed: int = 0,
+    guards: Sequence[str | None] = (None, "braking"),
+) -> dict[str, dict[str, int]]:
+    """The NCBF as a FILTER in front of a full-throttle policy (DESIGN.md section 2).
+
+    ``episodes`` episodes of 30 s with the nominal input ``u_ref = ca M g`` (full
+    throttle), a lead at constant ``vf``, ``z(0) = z0`` and ``v(0) ~ U[0, 30]`` m/s,
+    certified by ``SafetyFilter("ncbf", guard=...)`` (no CLF), batched.
+
+    Returns:
+        ``{"guard=None": counts, "guard=braking": counts}`` with counts ``episodes``,
+        ``collisions`` (episodes with ``z <= 0``), ``violations`` (episodes with
+        ``z < a0``), ``infeasible_steps`` and ``fallback_steps`` (before any collision).
+    """
+    p = ACCParams.coerce(params)
+    rng = np.random.default_rng(seed)
+    v0 = rng.uniform(0.0, 30.0, episodes)
+    out: dict[str, dict[str, int]] = {}
+    for guard in guards:
+        flt = SafetyFilter("ncbf", guard=guard, params=p)
+        v, z = v0.copy(), np.full(episodes, p.z0)
+        collided = np.zeros(episodes, dtype=bool)
+        violated = np.zeros(episodes, dtype=bool)
+        infeasible = fallback = 0
+        for _ in range(STEPS):
+            res = flt.certify(v, z, p.vf, np.full(episodes, p.u_max))
+            infeasible += int(np.sum(~res.feasible & ~collided))
+            fallback += int(np.sum(res.fallback & ~collided))
+            v, z, _ = step(v, z, p.vf, res.u, p)
+            collided |= z <= 0
+            violated |= z < p.a0
+        out[f"guard={guard}"] = {
+            "episodes": episodes,
+            "collisions": int(collided.sum()),
+            "violations": int(violated.sum()),
+            "infeasible_steps": infeasible,
+            "fallback_steps": fallback,
+        }
+    return out
+
+
 def reproduce(
     out: str | Path = "results/reproduce",
     params: ACCParams | dict | None = None,
@@ -351,4 +396,9 @@ def reproduce(
         ``(experiment, paths)``.
     """
     experiment = run_experiment(params)
-    return experiment, write_results(experiment, out, figures=figures)
+    paths = write_results(experiment, out, figures=figures)
+    check = filter_check(experiment.params)
+    paths["filter_check"] = Path(out) / "filter_check.json"
+    paths["filter_check"].write_text(json.dumps(check, indent=2) + "\n")
+    logger.info("wrote filter_check: %s", paths["filter_check"])
+    return experiment, paths

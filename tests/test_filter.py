@@ -5,9 +5,9 @@ import pytest
 from helpers import random_states
 
 from ncbf_gym import ConfigError, InputError, NCBFError, SafetyFilter, SolverError
-from ncbf_gym.dynamics import step
 from ncbf_gym.filter import INTERVENTION_TOL
 from ncbf_gym.qp import QPBackend
+from ncbf_gym.reproduce import filter_check
 
 
 def test_scalar_in_scalar_out_and_fields(params):
@@ -154,27 +154,10 @@ def test_bad_input_raises_a_clear_error(args, match):
 
 
 # ---------------------------------------------------------------------- safety counts
-def _full_throttle_episodes(guard, params, n=400, seed=0):
-    """``n`` episodes of 30 s: full-throttle nominal, constant lead, v(0) ~ U[0, 30] m/s."""
-    rng = np.random.default_rng(seed)
-    v = rng.uniform(0.0, 30.0, n)
-    z = np.full(n, params.z0)
-    f = SafetyFilter("ncbf", guard=guard, params=params)
-    collided = np.zeros(n, dtype=bool)
-    violated = np.zeros(n, dtype=bool)
-    infeasible = 0
-    for _ in range(300):
-        res = f.certify(v, z, params.vf, np.full(n, params.u_max))
-        infeasible += int(np.sum(~res.feasible & ~collided))
-        v, z, _ = step(v, z, params.vf, res.u, params)
-        collided |= z <= 0
-        violated |= z < params.a0
-    return int(collided.sum()), int(violated.sum()), infeasible
-
-
 def test_paper_ncbf_alone_is_not_a_safe_filter_but_the_braking_guard_is(params):
     """DESIGN.md section 2: an independent implementation found 64 of 400 collisions."""
-    collisions, violations, infeasible = _full_throttle_episodes(None, params)
-    assert collisions > 20 and violations >= collisions and infeasible > 0
-    collisions, violations, infeasible = _full_throttle_episodes("braking", params)
-    assert (collisions, violations, infeasible) == (0, 0, 0)
+    check = filter_check(params, episodes=400, seed=0)
+    paper, guarded = check["guard=None"], check["guard=braking"]
+    assert paper["collisions"] > 20 and paper["violations"] >= paper["collisions"]
+    assert paper["infeasible_steps"] > 0
+    assert (guarded["collisions"], guarded["violations"], guarded["infeasible_steps"]) == (0, 0, 0)
