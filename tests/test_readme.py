@@ -24,3 +24,13 @@ def test_readme_has_exactly_two_setup_commands_and_ci_runs_both_verbatim():
     assert "ncbf-gym reproduce" in main_job and "pytest" in tests
     ci = (ROOT / ".ci" / "run").read_text().splitlines()
     assert main_job in ci and tests in ci
+
+
+def test_readme_example_runs():
+    readme = (ROOT / "README.md").read_text()
+    section = readme.split("## Example", 1)[1].split("\n## ", 1)[0]
+    code = re.search(r"```python\n(.*?)```", section, re.S).group(1)
+    namespace: dict = {}
+    exec(compile(code, "README.md", "exec"), namespace)
+    res = namespace["res"]
+    assert res.intervened.all() and (namespace["z"] > 0).all()
