@@ -141,23 +141,39 @@ def headway(
     return Lie(h, dh_dv * fv + fz, dh_dv / params.M)
 
 
-def braking_guard(v: np.ndarray, z: np.ndarray, v_lead: np.ndarray, params: ACCParams) -> Lie:
+def braking_guard(
+    v: np.ndarray,
+    z: np.ndarray,
+    v_lead: np.ndarray,
+    params: ACCParams,
+    lead_decel: float | None = None,
+) -> Lie:
     """Braking-distance guard ``h_b = z - a0 - max(0, v^2 - v_lead^2) / (2 cd g)``.
 
     ``h_b >= 0`` means: if both cars brake at ``cd g`` from now on, the gap when the ego
-    stops is still at least ``a0``. With maximum braking ``u = -cd M g`` its derivative
-    is ``>= 0``, so the guard row is always satisfiable on ``h_b >= 0``.
+    stops is still at least ``a0``. Unlike the other functions here, ``h_b`` depends on
+    the lead's speed, so its drift term takes the worst case of the lead braking at
+    ``lead_decel`` (the lead's acceleration is unknown to the filter): while closing,
+    ``Lf h_b`` includes ``dh_b/dv_lead * (-lead_decel) = -v_lead lead_decel / (cd g)``.
+    With maximum braking ``u = -cd M g`` the derivative is then still
+    ``v Fr(v) / (M cd g) >= 0``, so the guard row is always satisfiable on ``h_b >= 0``.
+
+    Args:
+        lead_decel: Worst-case lead deceleration [m/s^2]; default ``cd g``. 0 gives the
+            nominal (non-robust) derivative with the lead at constant speed.
 
     Returns:
         ``Lie(h_b [m], Lf h_b [m/s], Lg h_b [m/(N s)])``.
     """
     v, z, v_lead = _arrays(v, z, v_lead)
     brake = params.cd * params.g
+    lead_decel = brake if lead_decel is None else float(lead_decel)
     closing = v > v_lead
     h = z - params.a0 - np.where(closing, v * v - v_lead * v_lead, 0.0) / (2.0 * brake)
     dh_dv = np.where(closing, -v / brake, 0.0)
+    dh_dvl = np.where(closing, v_lead / brake, 0.0)
     fv, fz = _f(v, v_lead, params)
-    return Lie(h, dh_dv * fv + fz, dh_dv / params.M)
+    return Lie(h, dh_dv * fv + fz - dh_dvl * lead_decel, dh_dv / params.M)
 
 
 def clf(v: np.ndarray, params: ACCParams) -> Lie:

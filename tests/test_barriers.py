@@ -98,7 +98,15 @@ def test_braking_guard_matches_autograd(params):
     def h(tv, tz, tl):
         return tz - params.a0 - torch.clamp(tv**2 - tl**2, min=0.0) / (2 * brake)
 
-    _check(barriers.braking_guard(v, z, vl, params), _autograd_lie(h, v, z, vl, params))
+    nominal = barriers.braking_guard(v, z, vl, params, lead_decel=0.0)
+    _check(nominal, _autograd_lie(h, v, z, vl, params))
+    # The robust drift adds dh/dv_lead * (-cd g), dh/dv_lead by autograd too.
+    tl = torch.tensor(vl, dtype=torch.float64, requires_grad=True)
+    hb = h(torch.tensor(v), torch.tensor(z), tl)
+    (dvl,) = torch.autograd.grad(hb.sum(), (tl,))
+    robust = barriers.braking_guard(v, z, vl, params)
+    expected = nominal.Lf + dvl.numpy() * (-brake)
+    np.testing.assert_allclose(robust.Lf, expected, rtol=1e-6, atol=1e-12 * np.abs(expected).max())
 
 
 def test_braking_guard_is_satisfiable_by_maximum_braking(params):
