@@ -110,6 +110,17 @@ def _states(v: object, z: object, v_lead: object, params: ACCParams | dict | Non
     return v, z, v_lead, params
 
 
+def _terms(v, z, v_lead, p: ACCParams):
+    """``theta, ||x + d||, ||x + d|| + r, Theta, G_d, (x + d)^T F`` of Theorem 2 and Y."""
+    d1, d2 = p.d
+    theta = z - p.a0  # [m]
+    norm = np.sqrt((v + d1) ** 2 + (z + d2) ** 2)
+    big_theta = barriers.ncbf_gradient(v, z, p)[0]
+    g_d = (v + d1) / p.M  # G_d = (zeta + d)^T G
+    zeta_f = (v + d1) * (-resistance(v, p) / p.M) + (z + d2) * (v_lead - v)
+    return theta, norm, norm + p.r, big_theta, g_d, zeta_f
+
+
 def theorem2(
     v: np.ndarray | float,
     z: np.ndarray | float,
@@ -131,13 +142,7 @@ def theorem2(
         InputError: On a NaN or infinite state or a negative speed.
     """
     v, z, v_lead, p = _states(v, z, v_lead, params)
-    d1, d2 = p.d
-    theta = z - p.a0  # [m]
-    norm = np.sqrt((v + d1) ** 2 + (z + d2) ** 2)
-    den = norm + p.r
-    big_theta = np.exp(theta / den - p.Delta) - 1.0
-    g_d = (v + d1) / p.M  # G_d = (zeta + d)^T G
-    zeta_f = (v + d1) * (-resistance(v, p) / p.M) + (z + d2) * (v_lead - v)
+    theta, norm, den, big_theta, g_d, zeta_f = _terms(v, z, v_lead, p)
     lf_theta = v_lead - v  # L_F theta [m/s]
     defined = theta != 0.0
     safe_theta = np.where(defined, theta, 1.0)
@@ -166,7 +171,7 @@ class YResult:
     """``Y(zeta)`` of the paper (defined after Theorem 2), per state.
 
     Attributes:
-        y: ``Y(zeta)`` [1/s]; NaN exactly where ``defined`` is False (``Theta = 0``, a pole).
+        y: ``Y(zeta)`` [1/s]; ``inf`` exactly where ``defined`` is False (``Theta = 0``, a pole).
         defined: ``Theta != 0``.
         holds: ``(Theta + 1) Y <= K`` where ``Theta > 0`` (the same condition as Theorem 2
             there); False elsewhere.
@@ -205,16 +210,10 @@ def y_function(
         InputError: On a NaN or infinite state or a negative speed.
     """
     v, z, v_lead, p = _states(v, z, v_lead, params)
-    d1, d2 = p.d
-    theta = z - p.a0
-    norm = np.sqrt((v + d1) ** 2 + (z + d2) ** 2)
-    den = norm + p.r
-    big_theta = np.exp(theta / den - p.Delta) - 1.0
-    g_d = (v + d1) / p.M
-    zeta_f = (v + d1) * (-resistance(v, p) / p.M) + (z + d2) * (v_lead - v)
+    theta, norm, den, big_theta, g_d, zeta_f = _terms(v, z, v_lead, p)
     numerator = (np.abs(g_d) * p.u_min + zeta_f) * theta - den * norm * (v_lead - v)
     defined = big_theta != 0.0
-    y = np.full(big_theta.shape, np.nan)
+    y = np.full(big_theta.shape, np.inf)
     np.divide(numerator, big_theta * den**2 * norm, out=y, where=defined)
     applies = big_theta > 0.0
     holds = applies & ((big_theta + 1.0) * np.where(applies, y, 0.0) <= p.K)
