@@ -3,6 +3,7 @@
 The paper's NCBF-CLF-QP (Yang et al.) as a batched, exact safety filter, with baselines.
 """
 
+from ncbf_gym.envs.acc import ACCEnv
 from ncbf_gym.errors import (
     ConfigError,
     InputError,
@@ -12,11 +13,17 @@ from ncbf_gym.errors import (
 )
 from ncbf_gym.filter import FilterResult, SafetyFilter
 from ncbf_gym.params import ACCParams
+from ncbf_gym.registration import register_envs
+from ncbf_gym.wrappers import SafetyFilterWrapper
+
+register_envs()
 
 __version__ = "0.1.0"
 
 __all__ = [
     "ACCParams",
+    "ACCEnv",
+    "SafetyFilterWrapper",
     "SafetyFilter",
     "FilterResult",
     "NCBFError",

@@ -1,0 +1,127 @@
+"""The registered Gymnasium ids of ncbf-gym; ``import ncbf_gym`` calls :func:`register_envs`.
+
+============================ ============================================================
+id                           environment
+============================ ============================================================
+``ncbf_gym/ACC-v0``          :class:`~ncbf_gym.envs.acc.ACCEnv`, unfiltered
+``ncbf_gym/ACC-NCBF-v0``     ``ACCEnv`` in a :class:`~ncbf_gym.wrappers.SafetyFilterWrapper`
+                             with the NCBF and the braking guard (the wrapper's defaults)
+``ncbf_gym/ACC-HOCBF-v0``    the same with ``barrier="hocbf"`` (and the braking guard;
+                             ``guard=None`` gives the HOCBF of Xiao & Belta alone)
+============================ ============================================================
+
+All have ``max_episode_steps = 300`` (the paper's 30 s at dt = 0.1 s). ``gym.make``
+keyword arguments go to ``ACCEnv`` (``v0``, ``z0``, ``lead``, ``params``, ``render_mode``)
+and, for the pre-filtered ids, also to the wrapper (``barrier``, ``guard``, ``clf``,
+``solver``, ``log_path``, ``time_solver`` and the filter's gains)::
+
+    gym.make("ncbf_gym/ACC-NCBF-v0", lead="stop_and_go", guard=None)
+"""
+
+from __future__ import annotations
+
+import os
+from typing import Any
+
+import gymnasium as gym
+
+__all__ = [
+    "ACC_ID",
+    "ACC_NCBF_ID",
+    "ACC_HOCBF_ID",
+    "ENV_IDS",
+    "MAX_EPISODE_STEPS",
+    "VECTOR_ENTRY_POINTS",
+    "make_filtered_acc",
+    "register_envs",
+]
+
+ACC_ID = "ncbf_gym/ACC-v0"
+ACC_NCBF_ID = "ncbf_gym/ACC-NCBF-v0"
+ACC_HOCBF_ID = "ncbf_gym/ACC-HOCBF-v0"
+MAX_EPISODE_STEPS = 300
+"""Episode length of the registered ids: the paper's 30 s at dt = 0.1 s [steps]."""
+
+# Vector entry points, by id. The batched ACC VectorEnv (ncbf_gym/envs/vector.py) and the
+# VectorSafetyFilterWrapper come in a later issue: until they exist every id has None, so
+# gym.make_vec falls back to its default vectorisation (sync/async). Set the entry here,
+# e.g. ACC_ID: "ncbf_gym.envs.vector:ACCVectorEnv", once the class exists.
+VECTOR_ENTRY_POINTS: dict[str, str | None] = {
+    ACC_ID: None,
+    ACC_NCBF_ID: None,
+    ACC_HOCBF_ID: None,
+}
+
+_SPECS: dict[str, dict[str, Any]] = {
+    ACC_ID: {"entry_point": "ncbf_gym.envs.acc:ACCEnv", "kwargs": {}},
+    ACC_NCBF_ID: {
+        "entry_point": "ncbf_gym.registration:make_filtered_acc",
+        "kwargs": {"barrier": "ncbf", "guard": "braking"},
+    },
+    ACC_HOCBF_ID: {
+        "entry_point": "ncbf_gym.registration:make_filtered_acc",
+        "kwargs": {"barrier": "hocbf", "guard": "braking"},
+    },
+}
+
+ENV_IDS = tuple(_SPECS)
+"""Every id this module registers."""
+
+
+def make_filtered_acc(
+    barrier: str = "ncbf",
+    guard: str | None = "braking",
+    clf: bool = False,
+    solver: str = "analytic",
+    log_path: str | os.PathLike | None = None,
+    time_solver: bool = False,
+    *,
+    v0: float | None = None,
+    z0: float | None = None,
+    lead: Any = "constant",
+    params: Any = None,
+    render_mode: str | None = None,
+    **filter_options: Any,
+) -> gym.Env:
+    """Entry point of the pre-filtered ids: ``SafetyFilterWrapper(ACCEnv(...), ...)``.
+
+    ``gym.make`` puts its ``PassiveEnvChecker``, ``OrderEnforcing`` and ``TimeLimit``
+    around the result; the wrapper's episode totals are running totals on every step, so
+    the truncating step carries them although the ``TimeLimit`` is outside.
+
+    Args:
+        barrier, guard, clf, solver, log_path, time_solver, **filter_options: Passed to
+            :class:`~ncbf_gym.wrappers.SafetyFilterWrapper`.
+        v0, z0, lead, params, render_mode: Passed to :class:`~ncbf_gym.envs.acc.ACCEnv`.
+    """
+    from ncbf_gym.envs.acc import ACCEnv
+    from ncbf_gym.wrappers import SafetyFilterWrapper
+
+    env = ACCEnv(v0=v0, z0=z0, lead=lead, params=params, render_mode=render_mode)
+    return SafetyFilterWrapper(
+        env,
+        barrier=barrier,
+        guard=guard,
+        clf=clf,
+        solver=solver,
+        log_path=log_path,
+        time_solver=time_solver,
+        **filter_options,
+    )
+
+
+make_filtered_acc.metadata = {"render_modes": ["rgb_array"], "render_fps": 10}
+
+
+def register_envs() -> None:
+    """Register :data:`ENV_IDS` with Gymnasium; ids already registered are left alone."""
+    for env_id, spec in _SPECS.items():
+        if env_id in gym.registry:
+            continue
+        gym.register(
+            id=env_id,
+            entry_point=spec["entry_point"],
+            max_episode_steps=MAX_EPISODE_STEPS,
+            vector_entry_point=VECTOR_ENTRY_POINTS[env_id],
+            kwargs=dict(spec["kwargs"]),
+        )

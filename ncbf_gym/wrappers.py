@@ -1,0 +1,377 @@
+"""Safety-filter wrapper: certify every action of any policy with :class:`SafetyFilter`.
+
+``SafetyFilterWrapper(env)`` works with any environment whose ``unwrapped`` exposes
+``acc_state`` (``(v, z, v_lead)`` [m/s, m, m/s]) and ``params`` (an
+:class:`~ncbf_gym.params.ACCParams`) and whose action space is a one-dimensional ``Box``
+mapped linearly from its bounds onto the input limits ``[-cd M g, ca M g]`` (true for
+:class:`~ncbf_gym.envs.acc.ACCEnv`, also under ``RescaleAction``).
+
+Each step: the policy's action -> force ``u_nominal`` [N] -> ``SafetyFilter.certify`` ->
+``u_safe`` -> the action of ``u_safe`` -> ``env.step``. An action the filter leaves alone is
+passed on unchanged, bit for bit; a corrected one is passed as float64, so that the force
+the environment applies equals ``u_safe`` to ~1e-12 N.
+
+Per-step ``info`` keys (DESIGN.md section 4; all numeric or bool except the two strings):
+
+=========================== ================================================================
+key                         meaning
+=========================== ================================================================
+``safety/u_nominal``        force the policy asked for [N] (may lie outside the limits)
+``safety/u_safe``           certified force [N], always within ``[-cd M g, ca M g]``
+``safety/action_safe``      action passed to the environment [-]
+``safety/intervened``       ``|u_safe - u_nominal| > INTERVENTION_TOL`` (1e-2 N)
+``safety/correction``       ``u_safe - u_nominal`` [N]
+``safety/feasible``         whether the QP had a feasible point
+``safety/fallback``         whether the infeasible-QP fallback was applied
+``safety/barrier``          barrier value (``Theta``, ``psi1``, ``h`` or ``z - a0``)
+``safety/guard``            braking-guard value ``h_b`` [m] (computed even when it is off)
+``safety/slack``            CLF slack [m^2/s^3] (0 without the CLF)
+``safety/active``           binding constraint (str): barrier, guard, input, speed, clf, none
+``safety/solver_status``    solver status (str): optimal, solved, infeasible, failed: ...
+``safety/solve_time``       solve wall time [s] with ``time_solver=True``, else 0.0
+=========================== ================================================================
+
+Episode totals, as running totals of the episode so far on every step, so that the last
+step of an episode carries them whatever ends it (termination, a ``TimeLimit`` inside or
+outside this wrapper), for ``gymnasium.wrappers.RecordEpisodeStatistics`` and
+``stable_baselines3.common.monitor.Monitor(env, info_keywords=EPISODE_KEYS)``:
+
+================================== =========================================================
+key                                meaning
+================================== =========================================================
+``safety/episode_steps``           steps so far
+``safety/episode_interventions``   steps with ``safety/intervened``
+``safety/episode_intervention_rate`` interventions / steps
+``safety/episode_infeasible``      steps whose QP was infeasible
+``safety/episode_fallbacks``       steps where the fallback was applied
+``safety/episode_mean_correction`` mean ``|u_safe - u_nominal|`` over the steps [N]
+``safety/episode_max_correction``  largest ``|u_safe - u_nominal|`` [N]
+``safety/episode_violations``      steps that ended with ``z < a0``
+``safety/episode_collision``       whether ``z <= 0`` was reached (bool)
+``safety/episode_min_gap``         smallest gap, the start included [m]
+================================== =========================================================
+
+With ``log_path``, every step where the filter intervened or the QP was infeasible is
+appended to that file as one JSON object per line, flat keys: ``episode`` (0 for the first
+reset), ``step`` (index in the episode), ``time`` [s], ``v``, ``z``, ``v_lead`` (the state
+that was certified), ``u_nominal``, ``u_safe``, ``correction`` [N], ``active``,
+``feasible``, ``fallback``, ``status``, ``barrier``, ``guard``, ``slack``. It is readable
+with ``pandas.read_json(path, lines=True)``. Give each environment its own file.
+
+Bad input: a NaN or infinite action, or one that is not a single number, raises
+``InputError``. An action outside the Box is certified like any other: its force lies
+outside the input limits, the filter clips it (``safety/active == "input"``) and the step
+counts as an intervention.
+"""
+
+from __future__ import annotations
+
+import inspect
+import json
+import math
+import os
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+
+from ncbf_gym.errors import ConfigError, InputError
+from ncbf_gym.filter import SafetyFilter
+from ncbf_gym.params import ACCParams
+
+__all__ = ["SafetyFilterWrapper", "STEP_KEYS", "EPISODE_KEYS"]
+
+STEP_KEYS = (
+    "safety/u_nominal",
+    "safety/u_safe",
+    "safety/action_safe",
+    "safety/intervened",
+    "safety/correction",
+    "safety/feasible",
+    "safety/fallback",
+    "safety/barrier",
+    "safety/guard",
+    "safety/slack",
+    "safety/active",
+    "safety/solver_status",
+    "safety/solve_time",
+)
+"""The per-step ``info`` keys the wrapper writes."""
+
+EPISODE_KEYS = (
+    "safety/episode_steps",
+    "safety/episode_interventions",
+    "safety/episode_intervention_rate",
+    "safety/episode_infeasible",
+    "safety/episode_fallbacks",
+    "safety/episode_mean_correction",
+    "safety/episode_max_correction",
+    "safety/episode_violations",
+    "safety/episode_collision",
+    "safety/episode_min_gap",
+)
+"""The episode-total ``info`` keys (running totals), e.g. for ``Monitor(info_keywords=...)``."""
+
+_FILTER_OPTIONS = ("hocbf_gains", "headway_time", "headway_gain", "guard_gain", "on_failure")
+
+
+class SafetyFilterWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
+    """Project every action onto the safe inputs of the ACC model before the env sees it.
+
+    Args:
+        env: The environment (its ``unwrapped`` must expose ``acc_state`` and ``params``).
+        barrier: ``"ncbf"`` (the paper), ``"hocbf"``, ``"headway"`` or ``"none"``.
+        guard: ``"braking"`` (default) or ``None`` (the paper's NCBF alone).
+        clf: Add the relaxed CLF row (off by default: a safe action passes untouched).
+        solver: ``"analytic"`` (exact, default), ``"proxsuite"`` or a qpsolvers name.
+        log_path: File to append one JSON line per intervention to (``None``: no log).
+        time_solver: Report the solve wall time in ``safety/solve_time``; off by default
+            so that ``info`` is a deterministic function of the seed and the actions
+            (``gymnasium.utils.env_checker.check_env`` compares step infos exactly).
+        **filter_options: Passed to :class:`~ncbf_gym.filter.SafetyFilter`:
+            ``hocbf_gains``, ``headway_time``, ``headway_gain``, ``guard_gain``,
+            ``on_failure``.
+
+    Raises:
+        ConfigError: The env does not fit (no ``acc_state`` or ``params``, an action space
+            that is not a one-dimensional finite ``Box``), or an unknown filter name or
+            option (the message lists the valid ones).
+    """
+
+    def __init__(
+        self,
+        env: gym.Env,
+        barrier: str = "ncbf",
+        guard: str | None = "braking",
+        clf: bool = False,
+        solver: str = "analytic",
+        *,
+        log_path: str | os.PathLike | None = None,
+        time_solver: bool = False,
+        **filter_options: Any,
+    ) -> None:
+        log_path = None if log_path is None else os.fspath(log_path)
+        gym.utils.RecordConstructorArgs.__init__(
+            self,
+            barrier=barrier,
+            guard=guard,
+            clf=clf,
+            solver=solver,
+            log_path=log_path,
+            time_solver=time_solver,
+            **filter_options,
+        )
+        gym.Wrapper.__init__(self, env)
+        inner = env
+        while isinstance(inner, gym.Wrapper):
+            if isinstance(inner, SafetyFilterWrapper):
+                raise ConfigError(
+                    "the env is already wrapped in a SafetyFilterWrapper: two filters would "
+                    "write the same safety/ info keys"
+                )
+            inner = inner.env
+        unwrapped = env.unwrapped
+        name = type(unwrapped).__name__
+        if inspect.getattr_static(unwrapped, "acc_state", None) is None:
+            raise ConfigError(
+                f"SafetyFilterWrapper needs an env whose unwrapped exposes acc_state = "
+                f"(v, z, v_lead); {name} has none (use ncbf_gym.envs.ACCEnv or add it)"
+            )
+        params = getattr(unwrapped, "params", None)
+        if not isinstance(params, ACCParams):
+            raise ConfigError(
+                f"SafetyFilterWrapper needs env.unwrapped.params to be an ACCParams; "
+                f"{name}.params is {params!r}"
+            )
+        space = env.action_space
+        if not isinstance(space, spaces.Box) or space.shape not in ((1,), ()):
+            raise ConfigError(
+                f"SafetyFilterWrapper needs a one-dimensional Box action space (a force); "
+                f"got {space!r}"
+            )
+        lo, hi = float(np.ravel(space.low)[0]), float(np.ravel(space.high)[0])
+        if not (math.isfinite(lo) and math.isfinite(hi) and hi > lo):
+            raise ConfigError(
+                f"SafetyFilterWrapper needs finite action bounds low < high; got [{lo}, {hi}]"
+            )
+        unknown = sorted(set(filter_options) - set(_FILTER_OPTIONS))
+        if unknown:
+            valid = ["barrier", "guard", "clf", "solver", "log_path", "time_solver"]
+            raise ConfigError(
+                f"unknown SafetyFilterWrapper option(s) {unknown}; valid ones are "
+                f"{valid + list(_FILTER_OPTIONS)}"
+            )
+        self.params = params
+        self._config = {
+            "barrier": barrier,
+            "guard": guard,
+            "clf": clf,
+            "solver": solver,
+            **filter_options,
+        }
+        self.safety_filter = SafetyFilter(params=params, **self._config)
+        self.time_solver = bool(time_solver)
+        self.log_path = log_path
+        self._log_file = None
+        # Linear map between actions and forces: u = u_mid + (a - a_mid) * gain [N].
+        self._a_lo, self._a_hi = lo, hi
+        self._a_mid = 0.5 * (lo + hi)
+        self._u_mid = 0.5 * (params.u_max + params.u_min)
+        self._gain = (0.5 * (params.u_max - params.u_min)) / (0.5 * (hi - lo))  # [N]
+        self._shape = space.shape
+        self.episode = -1  # index of the current episode (0 after the first reset)
+        self._k = 0  # step index within the episode
+        self._reset_totals(math.inf)
+
+    # ------------------------------------------------------------------ mapping
+    def action_to_force(self, action: float) -> float:
+        """Force [N] of an action of this wrapper's action space (linear, no clipping)."""
+        return self._u_mid + (float(action) - self._a_mid) * self._gain
+
+    def force_to_action(self, u: float) -> float:
+        """Action of a force [N], clipped to the action bounds (the inverse map)."""
+        a = self._a_mid + (float(u) - self._u_mid) / self._gain
+        return min(max(a, self._a_lo), self._a_hi)
+
+    # ------------------------------------------------------------------ episode totals
+    def _reset_totals(self, gap: float) -> None:
+        self._steps = 0
+        self._interventions = 0
+        self._infeasible = 0
+        self._fallbacks = 0
+        self._sum_abs = 0.0  # [N]
+        self._max_abs = 0.0  # [N]
+        self._violations = 0
+        self._collision = False
+        self._min_gap = gap  # [m]
+
+    @property
+    def episode_statistics(self) -> dict[str, float | int | bool]:
+        """The episode totals so far (the ``EPISODE_KEYS`` of ``info``)."""
+        n = self._steps
+        return {
+            "safety/episode_steps": n,
+            "safety/episode_interventions": self._interventions,
+            "safety/episode_intervention_rate": self._interventions / n if n else 0.0,
+            "safety/episode_infeasible": self._infeasible,
+            "safety/episode_fallbacks": self._fallbacks,
+            "safety/episode_mean_correction": self._sum_abs / n if n else 0.0,
+            "safety/episode_max_correction": self._max_abs,
+            "safety/episode_violations": self._violations,
+            "safety/episode_collision": self._collision,
+            "safety/episode_min_gap": self._min_gap,
+        }
+
+    # ------------------------------------------------------------------ API
+    def reset(
+        self, *, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[Any, dict[str, Any]]:
+        obs, info = self.env.reset(seed=seed, options=options)
+        self.episode += 1
+        self._k = 0
+        self._reset_totals(float(self.env.unwrapped.acc_state[1]))
+        return obs, info
+
+    def step(self, action: Any) -> tuple[Any, float, bool, bool, dict[str, Any]]:
+        try:
+            arr = np.asarray(action, dtype=np.float64)
+        except (TypeError, ValueError) as exc:
+            raise InputError(f"action={action!r} is not a number") from exc
+        if arr.size != 1:
+            raise InputError(f"action={action!r} has shape {arr.shape}: expected shape (1,)")
+        a = float(arr.reshape(-1)[0])
+        if not math.isfinite(a):
+            raise InputError(
+                f"action={action!r} is not finite: SafetyFilterWrapper expects an action in "
+                f"[{self._a_lo}, {self._a_hi}]"
+            )
+        u_nom = self._u_mid + (a - self._a_mid) * self._gain  # [N]
+        v, z, v_lead = self.env.unwrapped.acc_state
+        res = self.safety_filter.certify(v, z, v_lead, u_nom)
+        u_safe = float(res.u)
+        a_safe = a if u_safe == u_nom else self.force_to_action(u_safe)
+        obs, reward, terminated, truncated, info = self.env.step(
+            np.full(self._shape, a_safe, dtype=np.float64)
+        )
+        if "safety/u_safe" in info:
+            raise ConfigError(
+                "the env's info already has safety/ keys: is there a second safety filter "
+                "inside this SafetyFilterWrapper?"
+            )
+        correction = float(res.correction)
+        intervened = bool(res.intervened)
+        feasible = bool(res.feasible)
+        fallback = bool(res.fallback)
+        info["safety/u_nominal"] = u_nom
+        info["safety/u_safe"] = u_safe
+        info["safety/action_safe"] = a_safe
+        info["safety/intervened"] = intervened
+        info["safety/correction"] = correction
+        info["safety/feasible"] = feasible
+        info["safety/fallback"] = fallback
+        info["safety/barrier"] = float(res.barrier)
+        info["safety/guard"] = float(res.guard)
+        info["safety/slack"] = float(res.slack)
+        info["safety/active"] = str(res.active)
+        info["safety/solver_status"] = str(res.status)
+        info["safety/solve_time"] = float(res.solve_time) if self.time_solver else 0.0
+
+        z_next = float(self.env.unwrapped.acc_state[1])
+        self._steps += 1
+        self._interventions += intervened
+        self._infeasible += not feasible
+        self._fallbacks += fallback
+        self._sum_abs += abs(correction)
+        self._max_abs = max(self._max_abs, abs(correction))
+        self._violations += z_next < self.params.a0
+        self._collision = self._collision or z_next <= 0.0
+        self._min_gap = min(self._min_gap, z_next)
+        info.update(self.episode_statistics)
+
+        if self.log_path is not None and (intervened or not feasible):
+            self._log(v, z, v_lead, info)
+        self._k += 1
+        return obs, reward, terminated, truncated, info
+
+    # ------------------------------------------------------------------ log
+    def _log(self, v: float, z: float, v_lead: float, info: dict[str, Any]) -> None:
+        if self._log_file is None:
+            self._log_file = open(self.log_path, "a", encoding="utf-8", buffering=1)
+        record = {
+            "episode": self.episode,
+            "step": self._k,
+            "time": self._k * self.params.dt,
+            "v": v,
+            "z": z,
+            "v_lead": v_lead,
+            "u_nominal": info["safety/u_nominal"],
+            "u_safe": info["safety/u_safe"],
+            "correction": info["safety/correction"],
+            "active": info["safety/active"],
+            "feasible": info["safety/feasible"],
+            "fallback": info["safety/fallback"],
+            "status": info["safety/solver_status"],
+            "barrier": info["safety/barrier"],
+            "guard": info["safety/guard"],
+            "slack": info["safety/slack"],
+        }
+        self._log_file.write(json.dumps(record) + "\n")
+
+    def close(self) -> None:
+        if self._log_file is not None:
+            self._log_file.close()
+            self._log_file = None
+        super().close()
+
+    # ------------------------------------------------------------------ pickling
+    def __getstate__(self) -> dict[str, Any]:
+        # The log file and a numeric backend (which may hold a module) are rebuilt.
+        state = self.__dict__.copy()
+        state["_log_file"] = None
+        state["safety_filter"] = None
+        return state
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        self.__dict__.update(state)
+        self.safety_filter = SafetyFilter(params=self.params, **self._config)
