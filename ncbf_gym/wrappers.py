@@ -76,7 +76,8 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from ncbf_gym.errors import ConfigError, InputError
+from ncbf_gym.actions import ForceMap, scalar_action
+from ncbf_gym.errors import ConfigError
 from ncbf_gym.filter import SafetyFilter
 from ncbf_gym.params import ACCParams
 
@@ -214,11 +215,8 @@ class SafetyFilterWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         self.time_solver = bool(time_solver)
         self.log_path = log_path
         self._log_file = None
-        # Linear map between actions and forces: u = u_mid + (a - a_mid) * gain [N].
-        self._a_lo, self._a_hi = lo, hi
-        self._a_mid = 0.5 * (lo + hi)
-        self._u_mid = 0.5 * (params.u_max + params.u_min)
-        self._gain = (0.5 * (params.u_max - params.u_min)) / (0.5 * (hi - lo))  # [N]
+        self.force_map = ForceMap.of(params, lo, hi)  # this action space -> forces [N]
+        self._expected = f"an action in [{lo}, {hi}]"
         self._shape = space.shape
         self.episode = -1  # index of the current episode (0 after the first reset)
         self._k = 0  # step index within the episode
@@ -227,12 +225,11 @@ class SafetyFilterWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
     # ------------------------------------------------------------------ mapping
     def action_to_force(self, action: float) -> float:
         """Force [N] of an action of this wrapper's action space (linear, no clipping)."""
-        return self._u_mid + (float(action) - self._a_mid) * self._gain
+        return self.force_map.force(float(action))
 
     def force_to_action(self, u: float) -> float:
         """Action of a force [N], clipped to the action bounds (the inverse map)."""
-        a = self._a_mid + (float(u) - self._u_mid) / self._gain
-        return min(max(a, self._a_lo), self._a_hi)
+        return self.force_map.action(float(u), clip=True)
 
     # ------------------------------------------------------------------ episode totals
     def _reset_totals(self, gap: float) -> None:
@@ -274,19 +271,8 @@ class SafetyFilterWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         return obs, info
 
     def step(self, action: Any) -> tuple[Any, float, bool, bool, dict[str, Any]]:
-        try:
-            arr = np.asarray(action, dtype=np.float64)
-        except (TypeError, ValueError) as exc:
-            raise InputError(f"action={action!r} is not a number") from exc
-        if arr.size != 1:
-            raise InputError(f"action={action!r} has shape {arr.shape}: expected shape (1,)")
-        a = float(arr.reshape(-1)[0])
-        if not math.isfinite(a):
-            raise InputError(
-                f"action={action!r} is not finite: SafetyFilterWrapper expects an action in "
-                f"[{self._a_lo}, {self._a_hi}]"
-            )
-        u_nom = self._u_mid + (a - self._a_mid) * self._gain  # [N]
+        a = scalar_action(action, self._expected)
+        u_nom = self.force_map.force(a)  # [N]
         v, z, v_lead = self.env.unwrapped.acc_state
         res = self.safety_filter.certify(v, z, v_lead, u_nom)
         u_safe = float(res.u)

@@ -11,6 +11,7 @@ from gymnasium import spaces
 from gymnasium.error import ResetNeeded
 
 from ncbf_gym import dynamics
+from ncbf_gym.actions import ForceMap, scalar_action
 from ncbf_gym.errors import ConfigError, InputError
 from ncbf_gym.lead import LeadProfile, make_lead
 from ncbf_gym.params import ACCParams
@@ -167,9 +168,7 @@ class ACCEnv(gym.Env):
             high=np.array([self.top_speed, self.gap_range, p.vmax], dtype=np.float32),
             dtype=np.float32,
         )
-        # Linear action map: u = u_mid + a * u_half [N].
-        self._u_mid = 0.5 * (p.u_max + p.u_min)
-        self._u_half = 0.5 * (p.u_max - p.u_min)
+        self.force_map = ForceMap.of(p)  # actions [-1, 1] -> forces [u_min, u_max] [N]
         self._u_scale = max(p.u_max, -p.u_min)  # [N] comfort normalisation
         self._v_scale = max(p.vT, 1.0)  # [m/s] tracking normalisation
         self._state: tuple[float, float, float] | None = None  # (v, z, v_lead)
@@ -201,11 +200,11 @@ class ACCEnv(gym.Env):
     # ------------------------------------------------------------------ action map
     def action_to_force(self, action: float) -> float:
         """Traction force [N] of an action in ``[-1, 1]`` (linear, no clipping)."""
-        return self._u_mid + float(action) * self._u_half
+        return self.force_map.force(float(action))
 
     def force_to_action(self, u: float) -> float:
         """Action of a traction force [N] (the inverse of :meth:`action_to_force`)."""
-        return (float(u) - self._u_mid) / self._u_half
+        return self.force_map.action(float(u))
 
     # ------------------------------------------------------------------ state
     @property
@@ -259,20 +258,12 @@ class ACCEnv(gym.Env):
     def step(self, action: Any) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
         if self._state is None:
             raise ResetNeeded("Cannot call ACCEnv.step() before calling reset()")
-        try:
-            arr = np.asarray(action, dtype=np.float64)
-        except (TypeError, ValueError) as exc:
-            raise InputError(f"action={action!r} is not a number in [-1, 1]") from exc
-        if arr.size != 1:
-            raise InputError(f"action={action!r} has shape {arr.shape}: expected shape (1,)")
-        a = float(arr.reshape(-1)[0])
-        if not math.isfinite(a):
-            raise InputError(f"action={action!r} is not finite: expected a number in [-1, 1]")
+        a = scalar_action(action)
         clipped = a < -1.0 or a > 1.0
         if clipped:
             a = min(max(a, -1.0), 1.0)
         p = self.params
-        u = self._u_mid + a * self._u_half  # [N]
+        u = self.force_map.force(a)  # [N]
         v, z, v_lead = self._state
         dt = p.dt
         lead_distance = self.lead.distance(self._k * dt, dt)  # [m]
