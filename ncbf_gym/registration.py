@@ -16,6 +16,10 @@ and, for the pre-filtered ids, also to the wrapper (``barrier``, ``guard``, ``cl
 ``solver``, ``log_path``, ``time_solver`` and the filter's gains)::
 
     gym.make("ncbf_gym/ACC-NCBF-v0", lead="stop_and_go", guard=None)
+
+The ``unwrapped`` of a pre-filtered id is a :class:`~ncbf_gym.wrappers.FilteredEnv`, the
+filter and ``ACCEnv`` as one env, so that ``check_env(env.unwrapped)`` checks the filtered
+environment; ``unwrapped.acc_state``, ``params`` and ``lead`` are the ``ACCEnv``'s.
 """
 
 from __future__ import annotations
@@ -83,11 +87,12 @@ def make_filtered_acc(
     render_mode: str | None = None,
     **filter_options: Any,
 ) -> gym.Env:
-    """Entry point of the pre-filtered ids: ``SafetyFilterWrapper(ACCEnv(...), ...)``.
+    """Entry point of the pre-filtered ids: ``FilteredEnv(SafetyFilterWrapper(ACCEnv(...)))``.
 
     ``gym.make`` puts its ``PassiveEnvChecker``, ``OrderEnforcing`` and ``TimeLimit``
-    around the result; the wrapper's episode totals are running totals on every step, so
-    the truncating step carries them although the ``TimeLimit`` is outside.
+    around the result, whose ``unwrapped`` is the :class:`~ncbf_gym.wrappers.FilteredEnv`;
+    the wrapper's episode totals are running totals on every step, so the truncating step
+    carries them although the ``TimeLimit`` is outside.
 
     Args:
         barrier, guard, clf, solver, log_path, time_solver, **filter_options: Passed to
@@ -95,10 +100,10 @@ def make_filtered_acc(
         v0, z0, lead, params, render_mode: Passed to :class:`~ncbf_gym.envs.acc.ACCEnv`.
     """
     from ncbf_gym.envs.acc import ACCEnv
-    from ncbf_gym.wrappers import SafetyFilterWrapper
+    from ncbf_gym.wrappers import FilteredEnv, SafetyFilterWrapper
 
     env = ACCEnv(v0=v0, z0=z0, lead=lead, params=params, render_mode=render_mode)
-    return SafetyFilterWrapper(
+    wrapped = SafetyFilterWrapper(
         env,
         barrier=barrier,
         guard=guard,
@@ -108,6 +113,7 @@ def make_filtered_acc(
         time_solver=time_solver,
         **filter_options,
     )
+    return FilteredEnv(wrapped)
 
 
 make_filtered_acc.metadata = {"render_modes": ["rgb_array"], "render_fps": 10}

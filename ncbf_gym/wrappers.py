@@ -81,7 +81,7 @@ from ncbf_gym.errors import ConfigError
 from ncbf_gym.filter import SafetyFilter
 from ncbf_gym.params import ACCParams
 
-__all__ = ["SafetyFilterWrapper", "STEP_KEYS", "EPISODE_KEYS"]
+__all__ = ["SafetyFilterWrapper", "FilteredEnv", "STEP_KEYS", "EPISODE_KEYS"]
 
 STEP_KEYS = (
     "safety/u_nominal",
@@ -165,8 +165,8 @@ class SafetyFilterWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         )
         gym.Wrapper.__init__(self, env)
         inner = env
-        while isinstance(inner, gym.Wrapper):
-            if isinstance(inner, SafetyFilterWrapper):
+        while isinstance(inner, gym.Wrapper | FilteredEnv):
+            if isinstance(inner, SafetyFilterWrapper | FilteredEnv):
                 raise ConfigError(
                     "the env is already wrapped in a SafetyFilterWrapper: two filters would "
                     "write the same safety/ info keys"
@@ -361,3 +361,67 @@ class SafetyFilterWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
     def __setstate__(self, state: dict[str, Any]) -> None:
         self.__dict__.update(state)
         self.safety_filter = SafetyFilter(params=self.params, **self._config)
+
+
+class FilteredEnv(gym.Env):
+    """A :class:`SafetyFilterWrapper` stack as one environment: the pre-filtered ids.
+
+    ``gym.make("ncbf_gym/ACC-NCBF-v0").unwrapped`` is this env, so that what Gymnasium
+    calls the raw environment (``env.unwrapped``, which its ``check_env`` asks for) is the
+    filtered one, with the filter's ``info`` keys, and ``unwrapped.acc_state`` and
+    ``unwrapped.params`` still give the ACC state and parameters. ``reset``, ``step``,
+    ``render`` and ``close`` go to the wrapper; the random generator is the inner env's.
+
+    Args:
+        filtered: The wrapped environment, e.g. ``SafetyFilterWrapper(ACCEnv(...))``.
+    """
+
+    def __init__(self, filtered: SafetyFilterWrapper) -> None:
+        if not isinstance(filtered, SafetyFilterWrapper):
+            raise ConfigError(
+                f"FilteredEnv needs a SafetyFilterWrapper; got {type(filtered).__name__}"
+            )
+        self.filtered = filtered
+        self.metadata = dict(filtered.metadata)
+        self.render_mode = filtered.render_mode
+        self.action_space = filtered.action_space
+        self.observation_space = filtered.observation_space
+
+    @property
+    def params(self) -> ACCParams:
+        """The ACC parameters of the inner environment."""
+        return self.filtered.params
+
+    @property
+    def acc_state(self) -> tuple[float, float, float]:
+        """``(v [m/s], z [m], v_lead [m/s])`` of the inner environment."""
+        return self.filtered.unwrapped.acc_state
+
+    @property
+    def lead(self) -> Any:
+        """The lead-vehicle profile of the inner environment."""
+        return self.filtered.unwrapped.lead
+
+    @property
+    def safety_filter(self) -> SafetyFilter:
+        """The :class:`~ncbf_gym.filter.SafetyFilter` that certifies each action."""
+        return self.filtered.safety_filter
+
+    def reset(
+        self, *, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[Any, dict[str, Any]]:
+        out = self.filtered.reset(seed=seed, options=options)
+        inner = self.filtered.unwrapped
+        self._np_random = inner.np_random
+        self._np_random_seed = inner.np_random_seed
+        return out
+
+    def step(self, action: Any) -> tuple[Any, float, bool, bool, dict[str, Any]]:
+        return self.filtered.step(action)
+
+    def render(self) -> Any:
+        return self.filtered.render()
+
+    def close(self) -> None:
+        self.filtered.close()
+        super().close()

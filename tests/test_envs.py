@@ -23,10 +23,9 @@ from ncbf_gym.registration import (
     MAX_EPISODE_STEPS,
     register_envs,
 )
-from ncbf_gym.wrappers import SafetyFilterWrapper
+from ncbf_gym.wrappers import STEP_KEYS, FilteredEnv, SafetyFilterWrapper
 
 PARAMS = ACCParams()
-WRAPPED_NOTICE = "is different from the unwrapped version"
 
 
 def _messages(caught) -> list[str]:
@@ -67,12 +66,25 @@ def test_gymnasium_check_env_passes_without_warnings(env_id):
         warnings.simplefilter("always")
         check_env(gym.make(env_id).unwrapped)
     assert _messages(caught) == []
-    # The full stack gym.make returns (the filter included for the pre-filtered ids) passes
-    # too; its only message is Gymnasium's generic notice that the env is wrapped.
-    with warnings.catch_warnings(record=True) as caught:
-        warnings.simplefilter("always")
-        check_env(gym.make(env_id))
-    assert all(WRAPPED_NOTICE in m for m in _messages(caught)), _messages(caught)
+
+
+@pytest.mark.parametrize("env_id", [ACC_NCBF_ID, ACC_HOCBF_ID])
+def test_prefiltered_unwrapped_is_the_filtered_env(env_id):
+    # What check_env checks above, env.unwrapped, includes the filter for these ids.
+    raw = gym.make(env_id).unwrapped
+    assert isinstance(raw, FilteredEnv)
+    raw.reset(seed=0)
+    _, _, _, _, info = raw.step(np.array([1.0], dtype=np.float32))
+    assert set(STEP_KEYS) <= set(info)
+    assert raw.acc_state == raw.filtered.unwrapped.acc_state
+    assert raw.params is raw.filtered.unwrapped.params
+    # The random start comes from the generator Gymnasium sees as the env's.
+    raw.reset(seed=5)
+    v0 = raw.acc_state[0]
+    plain = ACCEnv()
+    plain.reset(seed=5)
+    assert v0 == plain.acc_state[0]
+    assert raw.np_random.bit_generator.state == plain.np_random.bit_generator.state
 
 
 @pytest.mark.parametrize("env_id", ENV_IDS)
