@@ -281,6 +281,23 @@ class ConstantLead(PiecewiseLead):
         return {"speed": self.v0}
 
 
+def _dip(
+    lead: LeadProfile, speed: float, decel: float, v_low: float, accel: float
+) -> tuple[tuple[float, float], tuple[float, float]]:
+    """Check and set ``lead.decel``, ``v_low``, ``accel``; the braking and recovery segments.
+
+    Returns:
+        ``(duration [s], acceleration [m/s^2])`` of braking from ``speed`` to ``v_low`` and of
+        accelerating back.
+    """
+    owner = type(lead).__name__
+    lead.decel = _real(owner, "decel", decel, 0.0, LEAD_MAX_DECEL, lo_open=True)
+    lead.v_low = _real(owner, "v_low", v_low, 0.0, speed)
+    lead.accel = _real(owner, "accel", accel, 0.0, LEAD_MAX_ACCEL, lo_open=True)
+    drop = speed - lead.v_low  # [m/s]
+    return (drop / lead.decel, -lead.decel), (drop / lead.accel, lead.accel)
+
+
 class BrakeLead(PiecewiseLead):
     """A hard braking event: cruise, brake to ``v_low``, wait, accelerate back.
 
@@ -308,14 +325,11 @@ class BrakeLead(PiecewiseLead):
         owner = type(self).__name__
         speed = _real(owner, "speed", speed, 0.0, math.inf)
         self.t_brake = _real(owner, "t_brake", t_brake, 0.0, 1e9)
-        self.decel = _real(owner, "decel", decel, 0.0, LEAD_MAX_DECEL, lo_open=True)
-        self.v_low = _real(owner, "v_low", v_low, 0.0, speed)
         self.hold = _real(owner, "hold", hold, 0.0, math.inf)
-        self.accel = _real(owner, "accel", accel, 0.0, LEAD_MAX_ACCEL, lo_open=True)
-        drop = speed - self.v_low
-        segments = [(self.t_brake, 0.0), (drop / self.decel, -self.decel), (self.hold, 0.0)]
+        brake, back = _dip(self, speed, decel, v_low, accel)
+        segments = [(self.t_brake, 0.0), brake, (self.hold, 0.0)]
         if not math.isinf(self.hold):
-            segments.append((drop / self.accel, self.accel))
+            segments.append(back)
         super().__init__(speed, segments, v_max=speed)
 
     def _params(self) -> dict[str, Any]:
@@ -349,17 +363,9 @@ class StopAndGoLead(PiecewiseLead):
         owner = type(self).__name__
         speed = _real(owner, "speed", speed, 0.0, math.inf, lo_open=True)
         self.cruise = _real(owner, "cruise", cruise, 0.0, 1e9)
-        self.decel = _real(owner, "decel", decel, 0.0, LEAD_MAX_DECEL, lo_open=True)
         self.stop = _real(owner, "stop", stop, 0.0, 1e9)
-        self.accel = _real(owner, "accel", accel, 0.0, LEAD_MAX_ACCEL, lo_open=True)
-        self.v_low = _real(owner, "v_low", v_low, 0.0, speed)
-        drop = speed - self.v_low
-        segments = [
-            (self.cruise, 0.0),
-            (drop / self.decel, -self.decel),
-            (self.stop, 0.0),
-            (drop / self.accel, self.accel),
-        ]
+        brake, back = _dip(self, speed, decel, v_low, accel)
+        segments = [(self.cruise, 0.0), brake, (self.stop, 0.0), back]
         super().__init__(speed, segments, repeat=True, v_max=speed)
         self.max_speed = speed
 

@@ -24,7 +24,6 @@ environment; ``unwrapped.acc_state``, ``params`` and ``lead`` are the ``ACCEnv``
 
 from __future__ import annotations
 
-import os
 from typing import Any
 
 import gymnasium as gym
@@ -72,21 +71,11 @@ ENV_IDS = tuple(_SPECS)
 """Every id this module registers."""
 
 
-def make_filtered_acc(
-    barrier: str = "ncbf",
-    guard: str | None = "braking",
-    clf: bool = False,
-    solver: str = "analytic",
-    log_path: str | os.PathLike | None = None,
-    time_solver: bool = False,
-    *,
-    v0: float | None = None,
-    z0: float | None = None,
-    lead: Any = "constant",
-    params: Any = None,
-    render_mode: str | None = None,
-    **filter_options: Any,
-) -> gym.Env:
+ACC_ENV_KWARGS = ("v0", "z0", "lead", "params", "render_mode")
+"""The ``gym.make`` keyword arguments of a pre-filtered id that go to ``ACCEnv``."""
+
+
+def make_filtered_acc(**kwargs: Any) -> gym.Env:
     """Entry point of the pre-filtered ids: ``FilteredEnv(SafetyFilterWrapper(ACCEnv(...)))``.
 
     ``gym.make`` puts its ``PassiveEnvChecker``, ``OrderEnforcing`` and ``TimeLimit``
@@ -95,25 +84,23 @@ def make_filtered_acc(
     carries them although the ``TimeLimit`` is outside.
 
     Args:
-        barrier, guard, clf, solver, log_path, time_solver, **filter_options: Passed to
-            :class:`~ncbf_gym.wrappers.SafetyFilterWrapper`.
-        v0, z0, lead, params, render_mode: Passed to :class:`~ncbf_gym.envs.acc.ACCEnv`.
+        **kwargs: The keys of :data:`ACC_ENV_KWARGS` go to :class:`~ncbf_gym.envs.acc.ACCEnv`,
+            the rest (``barrier``, ``guard``, ``clf``, ``solver``, ``log_path``,
+            ``time_solver`` and the filter's gains) to
+            :class:`~ncbf_gym.wrappers.SafetyFilterWrapper`, which names any unknown one.
     """
     from ncbf_gym.envs.acc import ACCEnv
-    from ncbf_gym.wrappers import FilteredEnv, SafetyFilterWrapper
+    from ncbf_gym.errors import ConfigError
+    from ncbf_gym.wrappers import WRAPPER_OPTIONS, FilteredEnv, SafetyFilterWrapper
 
-    env = ACCEnv(v0=v0, z0=z0, lead=lead, params=params, render_mode=render_mode)
-    wrapped = SafetyFilterWrapper(
-        env,
-        barrier=barrier,
-        guard=guard,
-        clf=clf,
-        solver=solver,
-        log_path=log_path,
-        time_solver=time_solver,
-        **filter_options,
-    )
-    return FilteredEnv(wrapped)
+    unknown = sorted(set(kwargs) - set(ACC_ENV_KWARGS) - set(WRAPPER_OPTIONS))
+    if unknown:
+        raise ConfigError(
+            f"unknown keyword argument(s) {unknown} of a pre-filtered ACC id; valid ones are "
+            f"{[*ACC_ENV_KWARGS, *WRAPPER_OPTIONS]}"
+        )
+    env_kwargs = {k: kwargs.pop(k) for k in ACC_ENV_KWARGS if k in kwargs}
+    return FilteredEnv(SafetyFilterWrapper(ACCEnv(**env_kwargs), **kwargs))
 
 
 make_filtered_acc.metadata = {"render_modes": ["rgb_array"], "render_fps": 10}

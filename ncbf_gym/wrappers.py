@@ -115,6 +115,8 @@ EPISODE_KEYS = (
 """The episode-total ``info`` keys (running totals), e.g. for ``Monitor(info_keywords=...)``."""
 
 _FILTER_OPTIONS = ("hocbf_gains", "headway_time", "headway_gain", "guard_gain", "on_failure")
+WRAPPER_OPTIONS = ("barrier", "guard", "clf", "solver", "log_path", "time_solver", *_FILTER_OPTIONS)
+"""Every keyword argument of :class:`SafetyFilterWrapper` after ``env``."""
 
 
 class SafetyFilterWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
@@ -198,10 +200,9 @@ class SafetyFilterWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
             )
         unknown = sorted(set(filter_options) - set(_FILTER_OPTIONS))
         if unknown:
-            valid = ["barrier", "guard", "clf", "solver", "log_path", "time_solver"]
             raise ConfigError(
                 f"unknown SafetyFilterWrapper option(s) {unknown}; valid ones are "
-                f"{valid + list(_FILTER_OPTIONS)}"
+                f"{list(WRAPPER_OPTIONS)}"
             )
         self.params = params
         self._config = {

@@ -416,3 +416,8 @@ def test_spec_round_trip_rebuilds_the_same_filter():
     assert isinstance(rebuilt, SafetyFilterWrapper)
     assert rebuilt.safety_filter.barrier == "hocbf"
     assert not isinstance(rebuilt.env, SafetyFilterWrapper)
+
+
+def test_prefiltered_id_names_an_unknown_keyword():
+    with pytest.raises(ConfigError, match=r"\['lede'\].*'lead'.*'barrier'"):
+        gym.make(ACC_NCBF_ID, lede="sine")
