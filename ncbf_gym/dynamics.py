@@ -60,6 +60,46 @@ def _accel(v: np.ndarray, u: np.ndarray, params: ACCParams) -> np.ndarray:
     return (u - (coulomb + params.r1 * vc + params.r2 * vc * vc)) / params.M
 
 
+_FLOATS = frozenset({float, int, np.float64})
+
+
+def _step_scalar(
+    v: float, z: float, u: float, lead: float, params: ACCParams, dt: float, substeps: int
+) -> tuple[float, float, float]:
+    """:func:`step` for one state in plain floats, operation for operation the same."""
+    r0, r1, r2, M = params.r0, params.r1, params.r2, params.M
+    coulomb_pulling = u > r0
+
+    def accel(w: float) -> float:
+        wc = w if w > 0.0 else 0.0
+        coulomb = r0 if (wc > 0.0 or coulomb_pulling) else 0.0
+        return (u - (coulomb + r1 * wc + r2 * wc * wc)) / M
+
+    h = dt / substeps
+    h6 = h / 6.0
+    dist = 0.0
+    for _ in range(substeps):
+        if v <= 0.0 and not coulomb_pulling:
+            v = 0.0  # static friction holds the car at rest
+            continue
+        k1 = accel(v)
+        v2 = v + 0.5 * h * k1
+        k2 = accel(v2)
+        v3 = v + 0.5 * h * k2
+        k3 = accel(v3)
+        v4 = v + h * k3
+        k4 = accel(v4)
+        v_new = v + h6 * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+        d_new = h6 * (v + 2.0 * v2 + 2.0 * v3 + v4)
+        if v_new < 0.0:
+            t_stop = min(max(v / -min(k1, -1e-12), 0.0), h)
+            d_new = 0.5 * v * t_stop
+            v_new = 0.0
+        v = v_new
+        dist += d_new
+    return v, z + lead - dist, dist
+
+
 def step(
     v: np.ndarray | float,
     z: np.ndarray | float,
@@ -86,13 +126,23 @@ def step(
 
     Returns:
         ``(v_next, z_next, ego_distance)``: speed [m/s], gap [m] and the distance the ego
-        travelled [m], as float64 arrays of the broadcast shape.
+        travelled [m], as float64 arrays of the broadcast shape; as floats when every state
+        argument is a float (a lean path with the same arithmetic, equal bit for bit).
     """
     dt = params.dt if dt is None else float(dt)
     if not (np.isfinite(dt) and dt > 0):
         raise InputError(f"dt={dt!r} is invalid: expected a finite period > 0 [s]")
     if isinstance(substeps, bool) or not isinstance(substeps, (int, np.integer)) or substeps < 1:
         raise InputError(f"substeps={substeps!r} is invalid: expected an integer >= 1")
+    if (
+        type(v) in _FLOATS
+        and type(z) in _FLOATS
+        and type(v_lead) in _FLOATS
+        and type(u) in _FLOATS
+        and (lead_distance is None or type(lead_distance) in _FLOATS)
+    ):
+        lead = v_lead * dt if lead_distance is None else lead_distance
+        return _step_scalar(float(v), float(z), float(u), float(lead), params, dt, substeps)
     v, z, v_lead, u = np.broadcast_arrays(
         *(np.asarray(a, dtype=np.float64) for a in (v, z, v_lead, u))
     )

@@ -15,12 +15,13 @@ raised. A failing point is never applied.
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass
 
 import numpy as np
 
-from ncbf_gym import barriers
+from ncbf_gym import barriers, scalar
 from ncbf_gym._validate import broadcast, choice, finite_array, nonnegative_array
 from ncbf_gym.dynamics import resistance
 from ncbf_gym.errors import ConfigError, SolverError
@@ -36,6 +37,8 @@ GUARDS = ("braking", None)
 INTERVENTION_TOL = 1e-2
 """A correction ``|u - u_ref|`` above this counts as an intervention [N]."""
 ON_FAILURE = ("analytic", "raise")
+_FLOATS = frozenset({float, int, np.float64})
+"""Argument types of the lean scalar path (any other type takes the batched path)."""
 
 
 @dataclass
@@ -142,6 +145,16 @@ class SafetyFilter:
         self.guard_gain = float(guard_gain)
         self.solver = solver if isinstance(solver, str) else getattr(solver, "name", "custom")
         self.backend = make_backend(solver)
+        self._scalar_config = scalar.ScalarConfig(
+            barrier=self.barrier,
+            guard=self.guard == "braking",
+            clf=self.clf,
+            barrier_gain=self.barrier_gain(),
+            guard_gain=self.guard_gain,
+            hocbf_p1=self.hocbf_gains[0],
+            headway_time=self.headway_time,
+            params=self.params,
+        )
 
     @classmethod
     def paper(
@@ -201,6 +214,17 @@ class SafetyFilter:
                 input, or shapes that do not broadcast.
             SolverError: A numeric backend failed and ``on_failure="raise"``.
         """
+        if (
+            self.backend is None
+            and type(v) in _FLOATS
+            and type(z) in _FLOATS
+            and type(v_lead) in _FLOATS
+            and type(u_ref) in _FLOATS
+            and v >= 0.0
+            and v_lead >= 0.0
+            and math.isfinite(v + z + v_lead + u_ref)
+        ):
+            return self._certify_scalar(float(v), float(z), float(v_lead), float(u_ref))
         arrays = {
             "v": nonnegative_array("v", v),
             "z": finite_array("z", z),
@@ -211,6 +235,27 @@ class SafetyFilter:
         v, z, v_lead, u_ref = (np.atleast_1d(a) for a in broadcast(**arrays))
         result = self._certify(v, z, v_lead, u_ref)
         return result._scalar() if scalar else result
+
+    def _certify_scalar(self, v: float, z: float, v_lead: float, u_ref: float) -> FilterResult:
+        """The lean path of one state with the analytic backend (:mod:`ncbf_gym.scalar`)."""
+        t0 = time.perf_counter()
+        sol = scalar.solve(self._scalar_config, v, z, v_lead, u_ref)
+        solve_time = time.perf_counter() - t0
+        correction = sol.u - u_ref
+        return FilterResult(
+            u=sol.u,
+            u_ref=u_ref,
+            feasible=sol.feasible,
+            intervened=abs(correction) > INTERVENTION_TOL,
+            correction=correction,
+            slack=sol.slack,
+            barrier=sol.barrier,
+            guard=sol.guard,
+            active=sol.active,
+            status="optimal" if sol.feasible else "infeasible",
+            fallback=not sol.feasible,
+            solve_time=solve_time,
+        )
 
     def _certify(self, v, z, v_lead, u_ref) -> FilterResult:
         p = self.params

@@ -84,3 +84,37 @@ def test_batched_equals_elementwise(params):
 def test_bad_integration_settings(params, kwargs, match):
     with pytest.raises(InputError, match=match):
         step(10.0, 50.0, 10.0, 0.0, params, **kwargs)
+
+
+def test_scalar_path_equals_the_batched_path_bit_for_bit(params):
+    rng = np.random.default_rng(7)
+    n = 4000
+    v = rng.uniform(0.0, 60.0, n)
+    v[:400] = rng.uniform(0.0, 0.5, 400)  # near rest: stops inside a substep, pulling away
+    v[:50] = 0.0
+    z = rng.uniform(-5.0, 200.0, n)
+    vl = rng.uniform(0.0, 55.0, n)
+    u = rng.uniform(params.u_min * 1.5, params.u_max * 1.5, n)
+    u[:50:2] = params.r0 * rng.uniform(0.0, 2.0, 25)  # around static friction
+    lead = np.where(rng.random(n) < 0.5, np.nan, rng.uniform(0.0, 5.5, n))
+    for substeps in (1, 10):
+        with_lead = ~np.isnan(lead)
+        bv, bz, bd = step(
+            v,
+            z,
+            vl,
+            u,
+            params,
+            substeps=substeps,
+            lead_distance=np.where(with_lead, lead, vl * params.dt),
+        )
+        stopped = 0
+        for i in range(n):
+            kw = {"lead_distance": float(lead[i])} if with_lead[i] else {}
+            sv, sz, sd = step(
+                float(v[i]), float(z[i]), float(vl[i]), float(u[i]), params, substeps=substeps, **kw
+            )
+            assert type(sv) is float and type(sz) is float
+            assert (sv, sz, sd) == (bv[i], bz[i], bd[i]), i
+            stopped += sv == 0.0
+        assert stopped > 50  # the sample covers braking to a halt and staying at rest

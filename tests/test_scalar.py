@@ -1,0 +1,59 @@
+"""The lean scalar path of the analytic filter equals the batched path."""
+
+from __future__ import annotations
+
+import itertools
+
+import numpy as np
+import pytest
+
+from ncbf_gym import ACCParams, SafetyFilter
+
+PARAMS = ACCParams()
+CONFIGS = list(
+    itertools.product(["ncbf", "hocbf", "headway", "none"], ["braking", None], [False, True])
+)
+FIELDS = (
+    "u",
+    "feasible",
+    "intervened",
+    "correction",
+    "slack",
+    "barrier",
+    "guard",
+    "active",
+    "status",
+    "fallback",
+)
+
+
+def _states(n: int, seed: int) -> np.ndarray:
+    rng = np.random.default_rng(seed)
+    v = rng.uniform(0.0, 60.0, n)
+    z = rng.uniform(-5.0, 200.0, n)
+    vl = rng.uniform(0.0, 55.0, n)
+    u = rng.uniform(-2.0 * PARAMS.u_max, 2.0 * PARAMS.u_max, n)
+    # Edge cases: at rest, at the lead's speed, at a0, the input limits exactly.
+    v[:8] = [0.0, 0.0, 13.89, 24.0, 55.0, 0.0, 30.0, 13.89]
+    vl[:8] = [0.0, 13.89, 13.89, 0.0, 55.0, 0.0, 30.0, 0.0]
+    z[:8] = [PARAMS.a0, 100.0, PARAMS.a0, 0.0, 1.0, 0.5, 1000.0, 10.5]
+    u[:8] = [PARAMS.u_min, PARAMS.u_max, 0.0, 0.0, PARAMS.u_max, PARAMS.u_min, 1.0, -1.0]
+    return np.stack([v, z, vl, u], axis=1)
+
+
+@pytest.mark.parametrize(("barrier", "guard", "clf"), CONFIGS)
+def test_scalar_path_equals_the_batched_path(barrier, guard, clf):
+    flt = SafetyFilter(barrier=barrier, guard=guard, clf=clf, params=PARAMS)
+    states = _states(3000, seed=CONFIGS.index((barrier, guard, clf)))
+    batch = flt.certify(*states.T)
+    n_infeasible = 0
+    for i, (v, z, vl, u) in enumerate(states):
+        one = flt.certify(float(v), float(z), float(vl), float(u))
+        assert type(one.u) is float and type(one.feasible) is bool and type(one.active) is str
+        n_infeasible += not one.feasible
+        for name in FIELDS:
+            expected = np.asarray(getattr(batch, name))[i]
+            got = getattr(one, name)
+            assert got == expected, (name, i, got, expected)  # bit for bit
+    if barrier != "none" or guard is not None:
+        assert n_infeasible > 0  # the sample reaches the fallback
