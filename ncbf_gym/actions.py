@@ -60,14 +60,20 @@ class ForceMap:
         """The map of the input limits of ``params`` from the action interval ``[low, high]``."""
         return cls(float(params.u_min), float(params.u_max), float(low), float(high))
 
-    def force(self, action: float) -> float:
-        """Force [N] of an action (linear; an action outside the bounds maps outside)."""
+    def force(self, action: float | np.ndarray) -> float | np.ndarray:
+        """Force [N] of an action or an array of them (linear; outside the bounds maps
+        outside the input limits)."""
         return self._u_mid + (action - self._a_mid) * self._gain
 
-    def action(self, u: float, clip: bool = False) -> float:
-        """Action of a force ``u`` [N], the inverse of :meth:`force`; ``clip`` to the bounds."""
+    def action(self, u: float | np.ndarray, clip: bool = False) -> float | np.ndarray:
+        """Action of a force ``u`` [N] or an array of them, the inverse of :meth:`force`;
+        ``clip`` to the action bounds."""
         a = self._a_mid + (u - self._u_mid) / self._gain
-        return min(max(a, self.low), self.high) if clip else a
+        if not clip:
+            return a
+        if isinstance(a, np.ndarray):
+            return np.minimum(np.maximum(a, self.low), self.high)
+        return min(max(a, self.low), self.high)
 
 
 def scalar_action(action: Any, expected: str = "a number in [-1, 1]") -> float:

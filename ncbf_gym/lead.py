@@ -117,6 +117,20 @@ class LeadProfile:
         """Distance the lead travels over ``[t, t + dt]`` [m] (default: trapezoid rule)."""
         return 0.5 * (self.speed(t) + self.speed(t + dt)) * dt
 
+    def table(self, n: int, dt: float) -> tuple[np.ndarray, np.ndarray]:
+        """Speeds at ``t = k dt`` for ``k = 0..n`` and distances over ``[k dt, k dt + dt]``
+        for ``k = 0..n-1``: what an environment reads over ``n`` steps, for a batch.
+
+        Equal bit for bit to calling :meth:`speed` and :meth:`distance` step by step (the
+        base class does exactly that; :class:`PiecewiseLead` vectorises it).
+
+        Returns:
+            ``(speeds [m/s] of shape (n + 1,), distances [m] of shape (n,))``.
+        """
+        speeds = np.array([self.speed(k * dt) for k in range(n + 1)], dtype=np.float64)
+        dists = np.array([self.distance(k * dt, dt) for k in range(n)], dtype=np.float64)
+        return speeds, dists
+
     def __call__(self, t: float) -> float:
         return self.speed(t)
 
@@ -253,6 +267,30 @@ class PiecewiseLead(LeadProfile):
         k = self._index(t)
         v = self._v[k] + self._a[k] * (t - self._t[k])
         return min(max(v, 0.0), self.v_max)
+
+    def table(self, n: int, dt: float) -> tuple[np.ndarray, np.ndarray]:
+        t = np.arange(n + 1) * dt  # [s] the same k * dt as an env's step counter gives
+        t1 = t[:-1] + dt
+        if n > 0:
+            self._index(float(t1[-1]))  # knots up to the last time asked for
+        knots = np.array(self._t)
+        v_k, s_k = np.array(self._v), np.array(self._s)
+        a_k = np.array([*self._a, 0.0])
+        k = np.searchsorted(knots, t, side="right") - 1
+        speeds = np.minimum(np.maximum(v_k[k] + a_k[k] * (t - knots[k]), 0.0), self.v_max)
+        k0 = k[:-1]
+        a0 = a_k[k0]
+        v0 = v_k[k0] + a0 * (t[:-1] - knots[k0])
+        dists = np.maximum((v0 + 0.5 * a0 * dt) * dt, 0.0)
+        across = ~(t1 <= knots[k0 + 1])  # the step crosses a knot: exact positions
+        if np.any(across):
+            t0, t1c, j0 = t[:-1][across], t1[across], k0[across]
+            j1 = np.searchsorted(knots, t1c, side="right") - 1
+            tau0, tau1 = t0 - knots[j0], t1c - knots[j1]
+            p0 = s_k[j0] + (v_k[j0] + 0.5 * a_k[j0] * tau0) * tau0
+            p1 = s_k[j1] + (v_k[j1] + 0.5 * a_k[j1] * tau1) * tau1
+            dists[across] = np.maximum(p1 - p0, 0.0)
+        return speeds, dists
 
     def distance(self, t: float, dt: float) -> float:
         """Exact distance over ``[t, t + dt]`` [m] (``v dt`` bit for bit at constant speed)."""

@@ -1,14 +1,23 @@
 """The registered Gymnasium ids of ncbf-gym; ``import ncbf_gym`` calls :func:`register_envs`.
 
-============================ ============================================================
-id                           environment
-============================ ============================================================
-``ncbf_gym/ACC-v0``          :class:`~ncbf_gym.envs.acc.ACCEnv`, unfiltered
-``ncbf_gym/ACC-NCBF-v0``     ``ACCEnv`` in a :class:`~ncbf_gym.wrappers.SafetyFilterWrapper`
-                             with the NCBF and the braking guard (the wrapper's defaults)
-``ncbf_gym/ACC-HOCBF-v0``    the same with ``barrier="hocbf"`` (and the braking guard;
-                             ``guard=None`` gives the HOCBF of Xiao & Belta alone)
-============================ ============================================================
+================================ ============================================================
+id                               environment
+================================ ============================================================
+``ncbf_gym/ACC-v0``              :class:`~ncbf_gym.envs.acc.ACCEnv`, unfiltered
+``ncbf_gym/ACC-NCBF-v0``         ``ACCEnv`` in a :class:`~ncbf_gym.wrappers.SafetyFilterWrapper`
+                                 with the NCBF and the braking guard (the wrapper's defaults)
+``ncbf_gym/ACC-HOCBF-v0``        the same with ``barrier="hocbf"`` (and the braking guard;
+                                 ``guard=None`` gives the HOCBF of Xiao & Belta alone)
+``ncbf_gym/ACCHighway-v0``       :class:`~ncbf_gym.envs.highway.ACCHighwayEnv`: the same problem
+                                 in highway-env (needs the ``highway`` extra), unfiltered
+``ncbf_gym/ACCHighway-NCBF-v0``  ``ACCHighwayEnv`` with the NCBF and the braking guard, as
+                                 ``ACC-NCBF-v0``
+================================ ============================================================
+
+The ``ACCHighway`` ids import highway-env only when ``gym.make`` builds them; their
+``gym.make`` keyword arguments are ``ACCHighwayEnv`` config keys (``v0``, ``z0``,
+``lead``, ``params``, ``rear_vehicles_count``, ..., or ``config={...}``) and
+``render_mode``, plus the wrapper's options for the pre-filtered one.
 
 All have ``max_episode_steps = 300`` (the paper's 30 s at dt = 0.1 s). ``gym.make``
 keyword arguments go to ``ACCEnv`` (``v0``, ``z0``, ``lead``, ``params``, ``render_mode``)
@@ -32,6 +41,8 @@ __all__ = [
     "ACC_ID",
     "ACC_NCBF_ID",
     "ACC_HOCBF_ID",
+    "ACC_HIGHWAY_ID",
+    "ACC_HIGHWAY_NCBF_ID",
     "ENV_IDS",
     "MAX_EPISODE_STEPS",
     "VECTOR_ENTRY_POINTS",
@@ -42,17 +53,20 @@ __all__ = [
 ACC_ID = "ncbf_gym/ACC-v0"
 ACC_NCBF_ID = "ncbf_gym/ACC-NCBF-v0"
 ACC_HOCBF_ID = "ncbf_gym/ACC-HOCBF-v0"
+ACC_HIGHWAY_ID = "ncbf_gym/ACCHighway-v0"
+ACC_HIGHWAY_NCBF_ID = "ncbf_gym/ACCHighway-NCBF-v0"
 MAX_EPISODE_STEPS = 300
 """Episode length of the registered ids: the paper's 30 s at dt = 0.1 s [steps]."""
 
-# Vector entry points, by id. The batched ACC VectorEnv (ncbf_gym/envs/vector.py) and the
-# VectorSafetyFilterWrapper come in a later issue: until they exist every id has None, so
-# gym.make_vec falls back to its default vectorisation (sync/async). Set the entry here,
-# e.g. ACC_ID: "ncbf_gym.envs.vector:ACCVectorEnv", once the class exists.
+# Vector entry points, by id: gym.make_vec(id, num_envs=N, vectorization_mode=
+# "vector_entry_point") builds the batched ACCVectorEnv (and for the pre-filtered ids the
+# VectorSafetyFilterWrapper around it).
 VECTOR_ENTRY_POINTS: dict[str, str | None] = {
-    ACC_ID: None,
-    ACC_NCBF_ID: None,
-    ACC_HOCBF_ID: None,
+    ACC_ID: "ncbf_gym.envs.vector:ACCVectorEnv",
+    ACC_NCBF_ID: "ncbf_gym.registration:make_filtered_acc_vector",
+    ACC_HOCBF_ID: "ncbf_gym.registration:make_filtered_acc_vector",
+    ACC_HIGHWAY_ID: None,  # highway-env has no batched form: gym.make_vec uses sync/async
+    ACC_HIGHWAY_NCBF_ID: None,
 }
 
 _SPECS: dict[str, dict[str, Any]] = {
@@ -64,6 +78,12 @@ _SPECS: dict[str, dict[str, Any]] = {
     ACC_HOCBF_ID: {
         "entry_point": "ncbf_gym.registration:make_filtered_acc",
         "kwargs": {"barrier": "hocbf", "guard": "braking"},
+    },
+    # highway-env is imported lazily: the entry points are strings, resolved by gym.make.
+    ACC_HIGHWAY_ID: {"entry_point": "ncbf_gym.envs.highway:ACCHighwayEnv", "kwargs": {}},
+    ACC_HIGHWAY_NCBF_ID: {
+        "entry_point": "ncbf_gym.envs.highway:make_filtered_acc_highway",
+        "kwargs": {"barrier": "ncbf", "guard": "braking"},
     },
 }
 
@@ -101,6 +121,32 @@ def make_filtered_acc(**kwargs: Any) -> gym.Env:
         )
     env_kwargs = {k: kwargs.pop(k) for k in ACC_ENV_KWARGS if k in kwargs}
     return FilteredEnv(SafetyFilterWrapper(ACCEnv(**env_kwargs), **kwargs))
+
+
+def make_filtered_acc_vector(
+    num_envs: int = 1, max_episode_steps: int | None = MAX_EPISODE_STEPS, **kwargs: Any
+) -> gym.vector.VectorEnv:
+    """Vector entry point of the pre-filtered ids: ``VectorSafetyFilterWrapper(ACCVectorEnv)``.
+
+    Args:
+        num_envs: Number of environments.
+        max_episode_steps: Truncation of each episode [steps].
+        **kwargs: As for :func:`make_filtered_acc` (``log_path`` is not available here).
+    """
+    from ncbf_gym.envs.vector import ACCVectorEnv
+    from ncbf_gym.errors import ConfigError
+    from ncbf_gym.wrappers import WRAPPER_OPTIONS, VectorSafetyFilterWrapper
+
+    valid = [*ACC_ENV_KWARGS, *(k for k in WRAPPER_OPTIONS if k != "log_path")]
+    unknown = sorted(set(kwargs) - set(valid))
+    if unknown:
+        raise ConfigError(
+            f"unknown keyword argument(s) {unknown} of a pre-filtered ACC vector env; valid "
+            f"ones are {valid}"
+        )
+    env_kwargs = {k: kwargs.pop(k) for k in ACC_ENV_KWARGS if k in kwargs}
+    venv = ACCVectorEnv(num_envs, max_episode_steps=max_episode_steps, **env_kwargs)
+    return VectorSafetyFilterWrapper(venv, **kwargs)
 
 
 make_filtered_acc.metadata = {"render_modes": ["rgb_array"], "render_fps": 10}

@@ -77,11 +77,17 @@ import numpy as np
 from gymnasium import spaces
 
 from ncbf_gym.actions import ForceMap, scalar_action
-from ncbf_gym.errors import ConfigError
+from ncbf_gym.errors import ConfigError, InputError
 from ncbf_gym.filter import SafetyFilter
 from ncbf_gym.params import ACCParams
 
-__all__ = ["SafetyFilterWrapper", "FilteredEnv", "STEP_KEYS", "EPISODE_KEYS"]
+__all__ = [
+    "SafetyFilterWrapper",
+    "VectorSafetyFilterWrapper",
+    "FilteredEnv",
+    "STEP_KEYS",
+    "EPISODE_KEYS",
+]
 
 STEP_KEYS = (
     "safety/u_nominal",
@@ -115,6 +121,7 @@ EPISODE_KEYS = (
 """The episode-total ``info`` keys (running totals), e.g. for ``Monitor(info_keywords=...)``."""
 
 _FILTER_OPTIONS = ("hocbf_gains", "headway_time", "headway_gain", "guard_gain", "on_failure")
+_TOTALS = ("steps", "interventions", "infeasible", "fallbacks", "sum_abs", "max_abs", "violations")
 WRAPPER_OPTIONS = ("barrier", "guard", "clf", "solver", "log_path", "time_solver", *_FILTER_OPTIONS)
 """Every keyword argument of :class:`SafetyFilterWrapper` after ``env``."""
 
@@ -426,3 +433,186 @@ class FilteredEnv(gym.Env):
     def close(self) -> None:
         self.filtered.close()
         super().close()
+
+
+class VectorSafetyFilterWrapper(gym.vector.VectorWrapper):
+    """The vector form of :class:`SafetyFilterWrapper`: one batched certify per step.
+
+    Works with a vector env whose ``unwrapped`` exposes ``acc_states`` (arrays ``(v, z,
+    v_lead)``), ``params`` and ``autoreset_mask`` (which environments its next step resets),
+    such as :class:`~ncbf_gym.envs.vector.ACCVectorEnv`, with next-step autoreset. Each
+    environment's action is certified exactly as :class:`SafetyFilterWrapper` certifies it
+    (the same filter, the same numbers), and ``info`` gets the same ``safety/...`` keys
+    (:data:`STEP_KEYS` and the running :data:`EPISODE_KEYS`) as arrays of shape
+    ``(num_envs,)`` with the masks ``"_safety/..."`` of Gymnasium's vector ``info``: an
+    environment that this step resets has no filter record (mask False) and starts new
+    episode totals.
+
+    Args:
+        env: The vector environment.
+        barrier, guard, clf, solver, time_solver, **filter_options: As for
+            :class:`SafetyFilterWrapper` (``solver="analytic"`` is batched; a numeric
+            backend solves the states one by one).
+
+    Raises:
+        ConfigError: The vector env does not fit, or an unknown filter name or option.
+    """
+
+    def __init__(
+        self,
+        env: gym.vector.VectorEnv,
+        barrier: str = "ncbf",
+        guard: str | None = "braking",
+        clf: bool = False,
+        solver: str = "analytic",
+        *,
+        time_solver: bool = False,
+        **filter_options: Any,
+    ) -> None:
+        super().__init__(env)
+        unwrapped = env.unwrapped
+        name = type(unwrapped).__name__
+        for attr in ("acc_states", "autoreset_mask"):
+            if inspect.getattr_static(unwrapped, attr, None) is None:
+                raise ConfigError(
+                    f"VectorSafetyFilterWrapper needs a vector env whose unwrapped exposes "
+                    f"{attr}; {name} has none (use ncbf_gym.envs.vector.ACCVectorEnv)"
+                )
+        params = getattr(unwrapped, "params", None)
+        if not isinstance(params, ACCParams):
+            raise ConfigError(
+                f"VectorSafetyFilterWrapper needs env.unwrapped.params to be an ACCParams; "
+                f"{name}.params is {params!r}"
+            )
+        space = env.single_action_space
+        if not isinstance(space, spaces.Box) or space.shape not in ((1,), ()):
+            raise ConfigError(
+                "VectorSafetyFilterWrapper needs a one-dimensional Box single action space; "
+                f"got {space!r}"
+            )
+        lo, hi = float(np.ravel(space.low)[0]), float(np.ravel(space.high)[0])
+        if not (math.isfinite(lo) and math.isfinite(hi) and hi > lo):
+            raise ConfigError(
+                f"VectorSafetyFilterWrapper needs finite action bounds low < high; got [{lo}, {hi}]"
+            )
+        unknown = sorted(set(filter_options) - set(_FILTER_OPTIONS))
+        if unknown:
+            raise ConfigError(
+                f"unknown VectorSafetyFilterWrapper option(s) {unknown}; valid ones are "
+                f"{[k for k in WRAPPER_OPTIONS if k != 'log_path']}"
+            )
+        self.params = params
+        self.safety_filter = SafetyFilter(
+            barrier=barrier, guard=guard, clf=clf, solver=solver, params=params, **filter_options
+        )
+        self.time_solver = bool(time_solver)
+        self.force_map = ForceMap.of(params, lo, hi)
+        self._expected = f"actions in [{lo}, {hi}]"
+        n = self.num_envs
+        self._totals = {key: np.zeros(n) for key in _TOTALS}
+        self._collision = np.zeros(n, dtype=bool)
+        self._min_gap = np.full(n, math.inf)
+
+    # ------------------------------------------------------------------ totals
+    def _restart(self, idx: np.ndarray | slice, gap: np.ndarray) -> None:
+        for arr in self._totals.values():
+            arr[idx] = 0.0
+        self._collision[idx] = False
+        self._min_gap[idx] = gap
+
+    @property
+    def episode_statistics(self) -> dict[str, np.ndarray]:
+        """The running episode totals of every environment (the ``EPISODE_KEYS``)."""
+        t = self._totals
+        steps = t["steps"]
+        with np.errstate(invalid="ignore", divide="ignore"):
+            rate = np.where(steps > 0, t["interventions"] / steps, 0.0)
+            mean = np.where(steps > 0, t["sum_abs"] / steps, 0.0)
+        return {
+            "safety/episode_steps": steps.astype(np.int64),
+            "safety/episode_interventions": t["interventions"].astype(np.int64),
+            "safety/episode_intervention_rate": rate,
+            "safety/episode_infeasible": t["infeasible"].astype(np.int64),
+            "safety/episode_fallbacks": t["fallbacks"].astype(np.int64),
+            "safety/episode_mean_correction": mean,
+            "safety/episode_max_correction": t["max_abs"].copy(),
+            "safety/episode_violations": t["violations"].astype(np.int64),
+            "safety/episode_collision": self._collision.copy(),
+            "safety/episode_min_gap": self._min_gap.copy(),
+        }
+
+    # ------------------------------------------------------------------ API
+    def reset(
+        self, *, seed: Any = None, options: dict[str, Any] | None = None
+    ) -> tuple[Any, dict[str, Any]]:
+        obs, info = self.env.reset(seed=seed, options=options)
+        self._restart(slice(None), np.array(self.env.unwrapped.acc_states[1]))
+        return obs, info
+
+    def step(self, actions: Any) -> tuple[Any, np.ndarray, np.ndarray, np.ndarray, dict]:
+        n = self.num_envs
+        try:
+            a = np.asarray(actions, dtype=np.float64)
+        except (TypeError, ValueError) as exc:
+            raise InputError(f"actions={actions!r} are not {self._expected}") from exc
+        if a.size != n:
+            raise InputError(f"actions have shape {a.shape}: expected ({n}, 1)")
+        shape = a.shape
+        a = a.reshape(n)
+        inner = self.env.unwrapped
+        resets = inner.autoreset_mask
+        bad = ~np.isfinite(a) & ~resets
+        if np.any(bad):
+            idx = np.flatnonzero(bad)[:5].tolist()
+            raise InputError(
+                f"actions of environments {idx} are not finite ({a[idx].tolist()}): "
+                f"VectorSafetyFilterWrapper expects {self._expected}"
+            )
+        a = np.where(resets, 0.0, a)  # an ignored action; keeps the certify input finite
+        u_nom = self.force_map.force(a)  # [N]
+        v, z, v_lead = inner.acc_states
+        res = self.safety_filter.certify(v, z, v_lead, u_nom)
+        u_safe = res.u
+        a_safe = np.where(u_safe == u_nom, a, self.force_map.action(u_safe, clip=True))
+        obs, reward, terminated, truncated, info = self.env.step(a_safe.reshape(shape))
+        if "safety/u_safe" in info:
+            raise ConfigError(
+                "the vector env's info already has safety/ keys: is there a second safety "
+                "filter inside this VectorSafetyFilterWrapper?"
+            )
+        stepped = ~resets
+        z_next = np.array(inner.acc_states[1])
+        if np.any(resets):
+            self._restart(resets, z_next[resets])
+        abs_corr = np.abs(res.correction)
+        t = self._totals
+        t["steps"] += stepped
+        t["interventions"] += res.intervened & stepped
+        t["infeasible"] += ~res.feasible & stepped
+        t["fallbacks"] += res.fallback & stepped
+        t["sum_abs"] += np.where(stepped, abs_corr, 0.0)
+        t["max_abs"] = np.where(stepped, np.maximum(t["max_abs"], abs_corr), t["max_abs"])
+        t["violations"] += (z_next < self.params.a0) & stepped
+        self._collision |= (z_next <= 0.0) & stepped
+        self._min_gap = np.where(stepped, np.minimum(self._min_gap, z_next), self._min_gap)
+        record = {
+            "safety/u_nominal": u_nom,
+            "safety/u_safe": u_safe,
+            "safety/action_safe": a_safe,
+            "safety/intervened": res.intervened,
+            "safety/correction": res.correction,
+            "safety/feasible": res.feasible,
+            "safety/fallback": res.fallback,
+            "safety/barrier": res.barrier,
+            "safety/guard": res.guard,
+            "safety/slack": res.slack,
+            "safety/active": res.active,
+            "safety/solver_status": res.status,
+            "safety/solve_time": res.solve_time if self.time_solver else np.zeros(n),
+            **self.episode_statistics,
+        }
+        if np.any(stepped):  # a key is present when some environment has it (Gymnasium)
+            for key, value in record.items():
+                info[key] = value
+                info["_" + key] = stepped
+        return obs, reward, terminated, truncated, info

@@ -14,6 +14,7 @@ import ncbf_gym
 from ncbf_gym import ACCEnv, ACCParams, ConfigError, InputError, SafetyFilter
 from ncbf_gym.dynamics import step as dynamics_step
 from ncbf_gym.envs.acc import top_speed
+from ncbf_gym.envs.vector import ACCVectorEnv
 from ncbf_gym.lead import LEAD_PROFILES, make_lead
 from ncbf_gym.registration import (
     ACC_HOCBF_ID,
@@ -21,6 +22,7 @@ from ncbf_gym.registration import (
     ACC_NCBF_ID,
     ENV_IDS,
     MAX_EPISODE_STEPS,
+    VECTOR_ENTRY_POINTS,
     register_envs,
 )
 from ncbf_gym.wrappers import STEP_KEYS, FilteredEnv, SafetyFilterWrapper
@@ -45,7 +47,7 @@ def test_ids_are_registered_idempotently():
         spec = gym.spec(env_id)
         assert spec is specs[env_id]
         assert spec.max_episode_steps == MAX_EPISODE_STEPS == 300
-        assert spec.vector_entry_point is None  # the batched VectorEnv is a later issue
+        assert spec.vector_entry_point == VECTOR_ENTRY_POINTS[env_id]
 
 
 def test_prefiltered_ids_build_the_wrapper():
@@ -371,9 +373,9 @@ def test_package_exports():
 
 
 @pytest.mark.parametrize("env_id", [ACC_ID, ACC_NCBF_ID])
-def test_make_vec_uses_the_default_vectorisation(env_id):
+def test_make_vec_uses_the_batched_vector_env(env_id):
     venv = gym.make_vec(env_id, num_envs=2, lead="random")
-    assert isinstance(venv, gym.vector.SyncVectorEnv)
+    assert isinstance(venv.unwrapped, ACCVectorEnv)
     obs, _ = venv.reset(seed=0)
     assert obs.shape == (2, 3) and obs.dtype == np.float32
     obs, reward, _, _, info = venv.step(np.ones((2, 1), dtype=np.float32))

@@ -234,3 +234,25 @@ def test_piecewise_holds_at_rest_and_at_the_cap():
     # The distance while stopped is 0 and the braking distance is v^2 / (2 a) = 4 m.
     assert lead.distance(0.0, 10.0) == pytest.approx(4.0)
     assert lead.distance(3.0, 5.0) == 0.0
+
+
+@pytest.mark.parametrize("name", LEAD_PROFILES)
+def test_table_equals_stepping_bit_for_bit(name):
+    params = ACCParams()
+    for seed in range(3):
+        batched, stepped = make_lead(name, params), make_lead(name, params)
+        batched.reset(np.random.default_rng(seed))
+        stepped.reset(np.random.default_rng(seed))
+        speeds, dists = batched.table(700, params.dt)
+        assert speeds.shape == (701,) and dists.shape == (700,)
+        for k in range(700):
+            assert speeds[k] == stepped.speed(k * params.dt)
+            assert dists[k] == stepped.distance(k * params.dt, params.dt)
+        assert speeds[700] == stepped.speed(700 * params.dt)
+
+
+def test_table_of_a_callable_lead():
+    lead = make_lead(lambda t: 10.0 + 0.1 * t)
+    speeds, dists = lead.table(10, 0.1)
+    np.testing.assert_allclose(speeds, 10.0 + 0.01 * np.arange(11), rtol=0, atol=1e-12)
+    np.testing.assert_allclose(dists, 0.1 * (10.0 + 0.01 * np.arange(10) + 0.005), atol=1e-12)

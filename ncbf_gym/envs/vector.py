@@ -1,0 +1,327 @@
+"""N ACC environments as arrays: a batched Gymnasium ``VectorEnv``.
+
+:class:`ACCVectorEnv` steps ``num_envs`` copies of :class:`~ncbf_gym.envs.acc.ACCEnv` with
+one batched call of :func:`ncbf_gym.dynamics.step` per step. Per environment it is the
+same as ``ACCEnv`` under ``gym.make`` (``TimeLimit`` included) in a ``SyncVectorEnv``: the
+same seeds (``seed + i`` for environment ``i``), the same random draws, the same
+observations, rewards, terminations, truncations and info values, bit for bit
+(``tests/test_vector.py``), with Gymnasium 1.x's next-step autoreset.
+
+Lead profiles are read from tables of ``max_episode_steps + 1`` speeds and distances
+(:meth:`ncbf_gym.lead.LeadProfile.table`): one table for each deterministic profile,
+computed once; one per environment and episode for random and callable profiles (about
+10 kB per environment at 300 steps).
+"""
+
+from __future__ import annotations
+
+import copy
+from collections.abc import Sequence
+from typing import Any, ClassVar
+
+import numpy as np
+from gymnasium.utils import seeding
+from gymnasium.vector import AutoresetMode, VectorEnv
+from gymnasium.vector.utils import batch_space
+
+from ncbf_gym import dynamics
+from ncbf_gym.envs.acc import ACCEnv, _draw
+from ncbf_gym.errors import ConfigError, InputError
+from ncbf_gym.lead import CallableLead, RandomLead, make_lead
+
+__all__ = ["ACCVectorEnv"]
+
+_CHUNK = 1000
+"""Table length [steps] when there is no ``max_episode_steps``; tables grow by doubling."""
+
+
+class ACCVectorEnv(VectorEnv):
+    """``num_envs`` ACC environments stepped as arrays (next-step autoreset).
+
+    Observation, action, reward, termination and ``info`` keys are those of
+    :class:`~ncbf_gym.envs.acc.ACCEnv`, batched: observations ``(num_envs, 3)`` float32,
+    actions ``(num_envs, 1)`` in ``[-1, 1]``, and ``info`` as Gymnasium vector envs shape
+    it (an array per key and a boolean mask ``"_key"`` of the environments that have it).
+    On the step after an environment terminates or truncates, that environment is reset
+    (its action is ignored, its reward is 0) and its ``info`` holds only ``t``.
+
+    Args:
+        num_envs: Number of environments (>= 1).
+        v0, z0, params, render_mode: As for ``ACCEnv``, shared by every environment.
+        lead: A lead profile spec as for ``ACCEnv`` (each environment gets its own copy),
+            or a sequence of ``num_envs`` specs, one per environment.
+        max_episode_steps: Truncation after this many steps (300 for the registered ids);
+            ``None``: no truncation.
+
+    Raises:
+        ConfigError: On an invalid argument.
+    """
+
+    metadata: ClassVar[dict[str, Any]] = {
+        "render_modes": ["rgb_array"],
+        "render_fps": 10,
+        "autoreset_mode": AutoresetMode.NEXT_STEP,
+    }
+
+    def __init__(
+        self,
+        num_envs: int = 1,
+        v0: float | None = None,
+        z0: float | None = None,
+        lead: Any = "constant",
+        params: Any = None,
+        max_episode_steps: int | None = 300,
+        render_mode: str | None = None,
+    ) -> None:
+        if isinstance(num_envs, bool) or not isinstance(num_envs, (int, np.integer)):
+            raise ConfigError(f"num_envs={num_envs!r} is invalid: expected an integer >= 1")
+        if num_envs < 1:
+            raise ConfigError(f"num_envs={num_envs!r} is invalid: expected an integer >= 1")
+        if max_episode_steps is not None and (
+            isinstance(max_episode_steps, bool)
+            or not isinstance(max_episode_steps, (int, np.integer))
+            or max_episode_steps < 1
+        ):
+            raise ConfigError(
+                f"max_episode_steps={max_episode_steps!r} is invalid: expected an integer >= 1 "
+                "or None"
+            )
+        n = int(num_envs)
+        specs = list(lead) if isinstance(lead, (list, tuple)) else [lead] * n
+        if len(specs) != n:
+            raise ConfigError(
+                f"lead has {len(specs)} profiles for num_envs={n}: expected one per environment"
+            )
+        # ACCEnv checks v0, z0, params, render_mode and each lead against the observation.
+        first = ACCEnv(v0=v0, z0=z0, lead=specs[0], params=params, render_mode=render_mode)
+        self.single = first
+        self.params = first.params
+        self.num_envs = n
+        self.max_episode_steps = None if max_episode_steps is None else int(max_episode_steps)
+        self.render_mode = render_mode
+        self.single_observation_space = first.observation_space
+        self.single_action_space = first.action_space
+        self.observation_space = batch_space(first.observation_space, n)
+        self.action_space = batch_space(first.action_space, n)
+        self.force_map = first.force_map
+
+        # Lead profiles: deterministic ones share a table row, random ones get their own.
+        self._leads = []
+        row_of: dict[Any, int] = {}
+        rows = np.empty(n, dtype=np.int64)
+        self._row_lead: list[Any] = []
+        self._per_episode = np.zeros(n, dtype=bool)  # rows recomputed at each reset
+        for i, spec in enumerate(specs):
+            if i > 0 and (spec is not specs[0] or isinstance(spec, str | dict)):
+                ACCEnv(lead=spec, params=self.params)  # same checks as a single env
+            profile = make_lead(spec, self.params)
+            if isinstance(profile, RandomLead | CallableLead):
+                profile = copy.deepcopy(profile)
+                rows[i] = len(self._row_lead)
+                self._row_lead.append(profile)
+                self._per_episode[i] = True
+            else:
+                key = ("name", spec) if isinstance(spec, str) else id(spec)
+                if key not in row_of:
+                    row_of[key] = len(self._row_lead)
+                    self._row_lead.append(profile)
+                rows[i] = row_of[key]
+            self._leads.append(profile)
+        self._rows = rows
+        self._length = self.max_episode_steps or _CHUNK
+        self._lead_v = np.zeros((len(self._row_lead), self._length + 1))
+        self._lead_d = np.zeros((len(self._row_lead), self._length))
+        for r, profile in enumerate(self._row_lead):
+            self._fill_row(r, profile)
+
+        self._rngs: list[np.random.Generator | None] = [None] * n
+        self._v = np.zeros(n)
+        self._z = np.zeros(n)
+        self._vl = np.zeros(n)
+        self._k = np.zeros(n, dtype=np.int64)
+        self._autoreset = np.zeros(n, dtype=bool)
+        self._ready = False
+        self._u_scale = max(self.params.u_max, -self.params.u_min)  # [N]
+        self._v_scale = max(self.params.vT, 1.0)  # [m/s]
+
+    # ------------------------------------------------------------------ lead tables
+    def _fill_row(self, r: int, profile: Any) -> None:
+        speeds, dists = profile.table(self._length, self.params.dt)
+        bad = ~((speeds >= 0.0) & (speeds <= self.params.vmax))
+        if np.any(bad):
+            k = int(np.argmax(bad))
+            raise InputError(
+                f"lead speed v_lead={speeds[k]!r} at t={k * self.params.dt:.6g} s is outside "
+                f"[0, vmax = {self.params.vmax}] m/s"
+            )
+        self._lead_v[r] = speeds
+        self._lead_d[r] = dists
+
+    def _grow(self) -> None:
+        """Double the table length (only without ``max_episode_steps``)."""
+        self._length *= 2
+        self._lead_v = np.zeros((len(self._row_lead), self._length + 1))
+        self._lead_d = np.zeros((len(self._row_lead), self._length))
+        for r, profile in enumerate(self._row_lead):
+            self._fill_row(r, profile)
+
+    # ------------------------------------------------------------------ state
+    @property
+    def acc_states(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``(v [m/s], z [m], v_lead [m/s])`` of every environment, as read-only arrays."""
+        self._check_ready("acc_states")
+        out = (self._v.view(), self._z.view(), self._vl.view())
+        for arr in out:
+            arr.flags.writeable = False
+        return out
+
+    @property
+    def autoreset_mask(self) -> np.ndarray:
+        """Which environments the next :meth:`step` resets instead of stepping (a copy)."""
+        return self._autoreset.copy()
+
+    @property
+    def leads(self) -> list[Any]:
+        """The lead profile of each environment."""
+        return list(self._leads)
+
+    def _check_ready(self, what: str) -> None:
+        if not self._ready:
+            from gymnasium.error import ResetNeeded
+
+            raise ResetNeeded(f"ACCVectorEnv.{what} is undefined before reset()")
+
+    def _obs(self) -> np.ndarray:
+        single = self.single
+        obs = np.empty((self.num_envs, 3), dtype=np.float32)
+        obs[:, 0] = np.minimum(self._v, single.top_speed)
+        obs[:, 1] = np.minimum(np.maximum(self._z, single._z_low), single.gap_range)
+        obs[:, 2] = self._vl
+        return obs
+
+    def _reset_envs(self, idx: np.ndarray, seeds: Sequence[int | None], options: dict) -> None:
+        """Reset the environments ``idx`` as ``ACCEnv.reset`` does, one generator each."""
+        single = self.single
+        v0_opt, z0_opt = options.get("v0"), options.get("z0")
+        for i, seed in zip(idx, seeds, strict=True):
+            if seed is not None or self._rngs[i] is None:
+                self._rngs[i], _ = seeding.np_random(seed)
+            rng = self._rngs[i]
+            if v0_opt is not None:
+                v = single._check_v0(_pick(v0_opt, i), InputError)
+            elif single.v0 is not None:
+                v = single.v0
+            else:
+                v = float(rng.uniform(*ACCEnv.V0_RANGE))
+            z0 = _pick(z0_opt, i)
+            z = single.z0 if z0 is None else single._check_z0(z0, InputError)
+            profile = self._leads[i]
+            profile.reset(rng)
+            if self._per_episode[i]:
+                self._fill_row(self._rows[i], profile)
+            self._v[i], self._z[i] = v, z
+        self._k[idx] = 0
+        self._vl[idx] = self._lead_v[self._rows[idx], 0]
+
+    # ------------------------------------------------------------------ API
+    def reset(
+        self, *, seed: int | Sequence[int | None] | None = None, options: dict | None = None
+    ) -> tuple[np.ndarray, dict[str, Any]]:
+        """Reset every environment; ``seed`` is an int (``seed + i`` each) or one per env.
+
+        ``options`` may hold ``v0`` [m/s] and ``z0`` [m], each a number or one per env.
+        """
+        n = self.num_envs
+        if seed is None:
+            seeds = [None] * n
+        elif isinstance(seed, (int, np.integer)) and not isinstance(seed, bool):
+            seeds = [int(seed) + i for i in range(n)]
+        else:
+            seeds = list(seed)
+            if len(seeds) != n:
+                raise InputError(f"reset got {len(seeds)} seeds for {n} environments")
+        options = dict(options or {})
+        unknown = sorted(set(options) - {"v0", "z0"})
+        if unknown:
+            raise InputError(f"unknown reset option(s) {unknown}; valid ones are ['v0', 'z0']")
+        self._reset_envs(np.arange(n), seeds, options)
+        self._autoreset[:] = False
+        self._ready = True
+        return self._obs(), {"t": np.zeros(n), "_t": np.ones(n, dtype=bool)}
+
+    def step(
+        self, actions: Any
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
+        self._check_ready("step()")
+        n = self.num_envs
+        try:
+            a = np.asarray(actions, dtype=np.float64)
+        except (TypeError, ValueError) as exc:
+            raise InputError(f"actions={actions!r} are not numbers in [-1, 1]") from exc
+        if a.shape not in ((n, 1), (n,)):
+            raise InputError(f"actions have shape {a.shape}: expected ({n}, 1)")
+        a = a.reshape(n)
+        resets = self._autoreset
+        bad = ~np.isfinite(a) & ~resets
+        if np.any(bad):
+            idx = np.flatnonzero(bad)[:5].tolist()
+            raise InputError(
+                f"actions of environments {idx} are not finite ({a[idx].tolist()}): expected "
+                "numbers in [-1, 1]"
+            )
+        clipped = (a < -1.0) | (a > 1.0)
+        a = np.minimum(np.maximum(a, -1.0), 1.0)
+        p = self.params
+        u = self.force_map.force(a)  # [N]
+        k = self._k
+        if self.max_episode_steps is None and int(k.max()) + 1 > self._length:
+            self._grow()
+        k_lead = np.minimum(k, self._length - 1)
+        lead_d = self._lead_d[self._rows, k_lead]
+        v1, z1, _ = dynamics.step(self._v, self._z, self._vl, u, p, lead_distance=lead_d)
+        k1 = k + 1
+        vl1 = self._lead_v[self._rows, np.minimum(k1, self._length)]
+        e = (v1 - p.vT) / self._v_scale
+        c = u / self._u_scale
+        reward = 1.0 - np.minimum(1.0, e * e) - ACCEnv.COMFORT_WEIGHT * c * c
+        collision = z1 <= 0.0
+        if self.max_episode_steps is None:
+            truncated = np.zeros(n, dtype=bool)
+        else:
+            truncated = k1 >= self.max_episode_steps
+        self._v, self._z, self._vl, self._k = v1, z1, vl1, k1
+        cost = np.where(z1 < p.a0, 1.0, 0.0)
+        t = k1 * p.dt
+        if np.any(resets):
+            # Next-step autoreset: these environments start over; their action is unused.
+            idx = np.flatnonzero(resets)
+            self._reset_envs(idx, [None] * idx.size, {})
+            for arr in (reward, cost, u, t):
+                arr[idx] = 0.0
+            for arr in (collision, truncated, clipped):
+                arr[idx] = False
+        info: dict[str, Any] = {"t": t, "_t": np.ones(n, dtype=bool)}
+        stepped = ~resets
+        if np.any(stepped):  # a key is present when some environment has it (Gymnasium)
+            info["cost"], info["_cost"] = cost, stepped
+            info["collision"], info["_collision"] = collision.copy(), stepped.copy()
+            info["u"], info["_u"] = u, stepped.copy()
+            info["action_clipped"], info["_action_clipped"] = clipped, stepped.copy()
+        self._autoreset = collision | truncated
+        return self._obs(), reward, collision, truncated, info
+
+    def render(self) -> tuple[np.ndarray, ...] | None:
+        """One RGB image per environment (``render_mode="rgb_array"``), as ``ACCEnv``."""
+        if self.render_mode is None:
+            return None
+        self._check_ready("render()")
+        states = zip(self._v.tolist(), self._z.tolist(), self._vl.tolist(), strict=True)
+        return tuple(_draw(s, self.params, self.single.top_speed) for s in states)
+
+
+def _pick(value: Any, i: int) -> Any:
+    """Element ``i`` of a per-env option, or the option itself when it is a number."""
+    if value is None or np.ndim(value) == 0:
+        return value
+    arr = np.asarray(value)
+    return arr.reshape(-1)[i].item()

@@ -1,0 +1,206 @@
+"""ACCVectorEnv: the same per-env semantics as ACCEnv in a SyncVectorEnv, bit for bit."""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import ncbf_gym  # noqa: F401  (registers the ids)
+from ncbf_gym import ConfigError, InputError
+from ncbf_gym.envs.vector import ACCVectorEnv
+from ncbf_gym.registration import ACC_HOCBF_ID, ACC_ID, ACC_NCBF_ID
+from ncbf_gym.wrappers import EPISODE_KEYS, STEP_KEYS, VectorSafetyFilterWrapper
+
+INFO_KEYS = ("cost", "collision", "t", "u", "action_clipped")
+
+
+def _sync(n: int, lead, **kw) -> gym.vector.SyncVectorEnv:
+    leads = lead if isinstance(lead, list) else [lead] * n
+    return gym.vector.SyncVectorEnv(
+        [lambda spec=spec: gym.make(ACC_ID, lead=spec, **kw) for spec in leads]
+    )
+
+
+def _compare(n: int, lead, steps: int, seed: int, **kw) -> int:
+    """Drive both with the same random actions; return the number of episode ends seen."""
+    vec = ACCVectorEnv(n, lead=lead, **kw)
+    sync = _sync(n, lead, **kw)
+    o1, _ = vec.reset(seed=seed)
+    o2, _ = sync.reset(seed=seed)
+    np.testing.assert_array_equal(o1, o2)
+    rng = np.random.default_rng(seed)
+    ends = 0
+    for _ in range(steps):
+        # Mostly throttle, so that some episodes collide and autoreset mid-run.
+        actions = rng.uniform(-0.6, 1.3, (n, 1)).astype(np.float32)
+        out1 = vec.step(actions)
+        out2 = sync.step(actions)
+        for a, b in zip(out1[:4], out2[:4], strict=True):
+            assert a.dtype == b.dtype
+            np.testing.assert_array_equal(a, b)
+        assert set(out1[4]) == set(out2[4])
+        for key in set(INFO_KEYS) & set(out2[4]):
+            np.testing.assert_array_equal(out1[4]["_" + key], out2[4]["_" + key], err_msg=key)
+            np.testing.assert_array_equal(out1[4][key], out2[4][key], err_msg=key)
+        ends += int(np.sum(out1[2] | out1[3]))
+    return ends
+
+
+@pytest.mark.parametrize("lead", ["constant", "brake", "stop_and_go", "sine", "random"])
+def test_equals_sync_vector_env_of_acc_env_bit_for_bit(lead):
+    ends = _compare(6, lead, steps=700, seed=3)
+    assert ends >= 6  # collisions and truncations at 300 steps, then autoreset
+
+
+def test_per_env_lead_profiles_and_custom_horizon():
+    leads = ["constant", "random", "sine", "random"]
+    ends = _compare(4, leads, steps=130, seed=11, max_episode_steps=None)
+    assert ends >= 1
+    vec = ACCVectorEnv(4, lead=leads, max_episode_steps=None)
+    assert [p.name for p in vec.leads] == leads
+
+
+def test_no_horizon_grows_the_lead_tables():
+    vec = ACCVectorEnv(2, lead="sine", max_episode_steps=None, v0=10.0, z0=900.0)
+    single = gym.make(ACC_ID, lead="sine", v0=10.0, z0=900.0, max_episode_steps=None)
+    vec.reset(seed=0)
+    single.reset(seed=0)
+    for _ in range(2100):  # beyond two doublings of the 1000-step table
+        obs, _, term, trunc, _ = vec.step(np.full((2, 1), -0.05, np.float32))
+        obs1, *_ = single.step(np.array([-0.05], np.float32))
+        assert not term.any() and not trunc.any()
+    np.testing.assert_array_equal(obs[0], obs1)
+
+
+def test_make_vec_returns_it():
+    venv = gym.make_vec(ACC_ID, num_envs=8, vectorization_mode="vector_entry_point")
+    assert isinstance(venv.unwrapped, ACCVectorEnv)
+    assert venv.unwrapped.max_episode_steps == 300
+    obs, _ = venv.reset(seed=0)
+    assert obs.shape == (8, 3) and obs.dtype == np.float32
+    assert venv.action_space.shape == (8, 1)
+    assert venv.metadata["autoreset_mode"] == gym.vector.AutoresetMode.NEXT_STEP
+
+
+def test_acc_states_are_read_only_views():
+    vec = ACCVectorEnv(3)
+    vec.reset(seed=1)
+    v, z, vl = vec.acc_states
+    assert v.shape == (3,) and np.all(z == 100.0) and np.all(vl == 13.89)
+    with pytest.raises(ValueError):
+        v[0] = 1.0
+
+
+def test_render_gives_one_frame_per_env():
+    vec = ACCVectorEnv(2, render_mode="rgb_array")
+    vec.reset(seed=0)
+    frames = vec.render()
+    assert len(frames) == 2 and frames[0].shape == (160, 600, 3)
+    assert frames[0].dtype == np.uint8
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "match"),
+    [
+        ({"num_envs": 0}, r"num_envs=0 is invalid"),
+        ({"num_envs": 2.5}, r"num_envs=2.5 is invalid"),
+        ({"num_envs": 2, "lead": ["constant"]}, r"lead has 1 profiles for num_envs=2"),
+        ({"num_envs": 2, "lead": "nope"}, r"unknown lead profile 'nope'"),
+        ({"num_envs": 2, "max_episode_steps": 0}, r"max_episode_steps=0 is invalid"),
+        ({"num_envs": 2, "v0": -1.0}, r"v0=-1.0 is invalid"),
+    ],
+)
+def test_bad_configuration(kwargs, match):
+    with pytest.raises(ConfigError, match=match):
+        ACCVectorEnv(**kwargs)
+
+
+def test_bad_actions_and_seeds():
+    vec = ACCVectorEnv(3)
+    with pytest.raises(gym.error.ResetNeeded):
+        vec.step(np.zeros((3, 1)))
+    vec.reset(seed=0)
+    with pytest.raises(InputError, match=r"environments \[1\] are not finite"):
+        vec.step(np.array([[0.0], [np.nan], [0.0]]))
+    with pytest.raises(InputError, match=r"shape \(2, 1\)"):
+        vec.step(np.zeros((2, 1)))
+    with pytest.raises(InputError, match=r"2 seeds for 3 environments"):
+        vec.reset(seed=[1, 2])
+    with pytest.raises(InputError, match=r"unknown reset option"):
+        vec.reset(options={"speed": 1.0})
+    obs, _ = vec.reset(seed=[5, None, 7], options={"v0": [1.0, 2.0, 3.0], "z0": 50.0})
+    np.testing.assert_array_equal(obs[:, 0], np.float32([1.0, 2.0, 3.0]))
+    np.testing.assert_array_equal(obs[:, 1], np.float32([50.0] * 3))
+
+
+# ---------------------------------------------------------------------- the vector filter
+FILTER_KEYS = [k for k in STEP_KEYS if k != "safety/solve_time"] + list(EPISODE_KEYS)
+
+
+@pytest.mark.parametrize(
+    ("env_id", "lead", "kw"),
+    [
+        (ACC_NCBF_ID, "random", {}),
+        (ACC_NCBF_ID, "stop_and_go", {"guard": None}),
+        (ACC_HOCBF_ID, "brake", {"clf": True}),
+    ],
+)
+def test_vector_filter_equals_sync_of_filtered_envs_bit_for_bit(env_id, lead, kw):
+    n = 5
+    venv = gym.make_vec(
+        env_id, num_envs=n, vectorization_mode="vector_entry_point", lead=lead, **kw
+    )
+    assert isinstance(venv, VectorSafetyFilterWrapper)
+    sync = gym.make_vec(env_id, num_envs=n, vectorization_mode="sync", lead=lead, **kw)
+    o1, _ = venv.reset(seed=2)
+    o2, _ = sync.reset(seed=2)
+    np.testing.assert_array_equal(o1, o2)
+    rng = np.random.default_rng(0)
+    ends = interventions = 0
+    for _ in range(650):
+        actions = rng.uniform(-1.0, 1.0, (n, 1)).astype(np.float32)
+        actions[: n // 2] = 1.0  # full throttle in some envs
+        out1, out2 = venv.step(actions), sync.step(actions)
+        for a, b in zip(out1[:4], out2[:4], strict=True):
+            np.testing.assert_array_equal(a, b)
+        assert set(out1[4]) == set(out2[4])
+        for key in set(FILTER_KEYS) & set(out2[4]):
+            mask = out2[4]["_" + key]
+            np.testing.assert_array_equal(out1[4]["_" + key], mask, err_msg=key)
+            got, want = out1[4][key][mask], out2[4][key][mask]
+            np.testing.assert_array_equal(got, want.astype(got.dtype), err_msg=key)
+        ends += int(np.sum(out1[2] | out1[3]))
+        interventions += int(np.sum(out1[4].get("safety/intervened", 0)))
+    assert ends >= n and interventions > 100
+
+
+def test_vector_filter_keeps_full_throttle_safe_and_counts_honestly():
+    n = 64
+    guarded = VectorSafetyFilterWrapper(ACCVectorEnv(n, lead="stop_and_go"))
+    paper = VectorSafetyFilterWrapper(ACCVectorEnv(n, lead="stop_and_go"), guard=None)
+    totals = {}
+    for name, venv in (("guarded", guarded), ("paper", paper)):
+        venv.reset(seed=0)
+        collisions = violations = 0
+        for _ in range(300):
+            _, _, term, _, info = venv.step(np.ones((n, 1), np.float32))
+            collisions += int(term.sum())
+            if "cost" in info:
+                violations += int(np.sum(info["cost"][info["_cost"]]))
+        totals[name] = (collisions, violations)
+    assert totals["guarded"] == (0, 0)
+    assert totals["paper"][0] > 0  # the paper's NCBF alone lets full throttle collide
+
+
+def test_vector_filter_rejects_what_does_not_fit():
+    with pytest.raises(ConfigError, match="acc_states"):
+        VectorSafetyFilterWrapper(gym.make_vec(ACC_ID, num_envs=2, vectorization_mode="sync"))
+    with pytest.raises(ConfigError, match=r"unknown VectorSafetyFilterWrapper option"):
+        VectorSafetyFilterWrapper(ACCVectorEnv(2), gard="braking")
+    with pytest.raises(ConfigError, match=r"unknown barrier 'cbf'"):
+        VectorSafetyFilterWrapper(ACCVectorEnv(2), barrier="cbf")
+    venv = VectorSafetyFilterWrapper(ACCVectorEnv(2))
+    venv.reset(seed=0)
+    with pytest.raises(InputError, match=r"environments \[0\] are not finite"):
+        venv.step(np.array([[np.inf], [0.0]]))
