@@ -66,29 +66,32 @@ _FLOATS = frozenset({float, int, np.float64})
 def _step_scalar(
     v: float, z: float, u: float, lead: float, params: ACCParams, dt: float, substeps: int
 ) -> tuple[float, float, float]:
-    """:func:`step` for one state in plain floats, operation for operation the same."""
+    """:func:`step` for one state in plain floats, operation for operation the same.
+
+    The acceleration of :func:`_accel` is written out four times (a function call per
+    stage would cost more than its arithmetic).
+    """
     r0, r1, r2, M = params.r0, params.r1, params.r2, params.M
-    coulomb_pulling = u > r0
-
-    def accel(w: float) -> float:
-        wc = w if w > 0.0 else 0.0
-        coulomb = r0 if (wc > 0.0 or coulomb_pulling) else 0.0
-        return (u - (coulomb + r1 * wc + r2 * wc * wc)) / M
-
+    pulling = u > r0  # Coulomb friction acts while moving or pulling away
     h = dt / substeps
     h6 = h / 6.0
+    hh = 0.5 * h
     dist = 0.0
     for _ in range(substeps):
-        if v <= 0.0 and not coulomb_pulling:
+        if v <= 0.0 and not pulling:
             v = 0.0  # static friction holds the car at rest
             continue
-        k1 = accel(v)
-        v2 = v + 0.5 * h * k1
-        k2 = accel(v2)
-        v3 = v + 0.5 * h * k2
-        k3 = accel(v3)
+        w = v if v > 0.0 else 0.0
+        k1 = (u - ((r0 if (w > 0.0 or pulling) else 0.0) + r1 * w + r2 * w * w)) / M
+        v2 = v + hh * k1
+        w = v2 if v2 > 0.0 else 0.0
+        k2 = (u - ((r0 if (w > 0.0 or pulling) else 0.0) + r1 * w + r2 * w * w)) / M
+        v3 = v + hh * k2
+        w = v3 if v3 > 0.0 else 0.0
+        k3 = (u - ((r0 if (w > 0.0 or pulling) else 0.0) + r1 * w + r2 * w * w)) / M
         v4 = v + h * k3
-        k4 = accel(v4)
+        w = v4 if v4 > 0.0 else 0.0
+        k4 = (u - ((r0 if (w > 0.0 or pulling) else 0.0) + r1 * w + r2 * w * w)) / M
         v_new = v + h6 * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
         d_new = h6 * (v + 2.0 * v2 + 2.0 * v3 + v4)
         if v_new < 0.0:

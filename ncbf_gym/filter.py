@@ -155,6 +155,7 @@ class SafetyFilter:
             headway_time=self.headway_time,
             params=self.params,
         )
+        self._scalar_solve = scalar.make_solver(self._scalar_config)
 
     @classmethod
     def paper(
@@ -162,6 +163,15 @@ class SafetyFilter:
     ) -> SafetyFilter:
         """The paper's controller: the barrier, the CLF, no guard (certify ``u_ref = Fr(v)``)."""
         return cls(barrier=barrier, guard=None, clf=True, solver=solver, params=params)
+
+    def __getstate__(self) -> dict:
+        state = self.__dict__.copy()
+        del state["_scalar_solve"]  # a closure: rebuilt on unpickling
+        return state
+
+    def __setstate__(self, state: dict) -> None:
+        self.__dict__.update(state)
+        self._scalar_solve = scalar.make_solver(self._scalar_config)
 
     def __repr__(self) -> str:
         return (
@@ -239,7 +249,7 @@ class SafetyFilter:
     def _certify_scalar(self, v: float, z: float, v_lead: float, u_ref: float) -> FilterResult:
         """The lean path of one state with the analytic backend (:mod:`ncbf_gym.scalar`)."""
         t0 = time.perf_counter()
-        sol = scalar.solve(self._scalar_config, v, z, v_lead, u_ref)
+        sol = self._scalar_solve(v, z, v_lead, u_ref)
         solve_time = time.perf_counter() - t0
         correction = sol.u - u_ref
         return FilterResult(
@@ -258,6 +268,30 @@ class SafetyFilter:
         )
 
     def _certify(self, v, z, v_lead, u_ref) -> FilterResult:
+        if self.backend is not None:
+            return self._certify_reference(v, z, v_lead, u_ref)
+        t0 = time.perf_counter()
+        sol = scalar.solve_batch(self._scalar_config, v, z, v_lead, u_ref)
+        solve_time = np.full(v.shape, (time.perf_counter() - t0) / max(v.size, 1))
+        correction = sol.u - u_ref
+        return FilterResult(
+            u=sol.u,
+            u_ref=u_ref,
+            feasible=sol.feasible,
+            intervened=np.abs(correction) > INTERVENTION_TOL,
+            correction=correction,
+            slack=sol.slack,
+            barrier=sol.barrier,
+            guard=sol.guard,
+            active=sol.active,
+            status=sol.status,
+            fallback=~sol.feasible,
+            solve_time=solve_time,
+        )
+
+    def _certify_reference(self, v, z, v_lead, u_ref) -> FilterResult:
+        """The general path: the QP of :func:`ncbf_gym.qp.assemble`, solved exactly, and
+        by the numeric backend if there is one (the lean paths must equal it)."""
         p = self.params
         t0 = time.perf_counter()
         rows = []

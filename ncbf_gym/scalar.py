@@ -1,24 +1,32 @@
-"""The lean scalar path of the analytic filter: one state, plain Python floats.
+"""The lean paths of the analytic filter: one state in plain floats, or a batch.
 
-A safety filter in front of one environment certifies one state per step; numpy's
-per-call overhead on 1-element arrays costs far more than the few dozen flops of the
-exact solution. :func:`solve` does what :func:`ncbf_gym.barriers` +
-:func:`ncbf_gym.qp.assemble` + :func:`ncbf_gym.qp.solve_analytic` do for a batch, with the
-same operations in the same order, so that its results equal the batched path's bit for
-bit (``tests/test_scalar.py``). The NCBF's ``exp`` is numpy's here too: ``math.exp``
-differs from it by one ulp on about 5% of arguments.
+:func:`ncbf_gym.barriers` + :func:`ncbf_gym.qp.assemble` + :func:`ncbf_gym.qp.solve_analytic`
+are the reference: general, and shared with the numeric backends that they check. They
+pay for that generality (row objects, stacked intervals, string labels at every stage).
+The filter's hot paths do the same arithmetic leaner:
+
+* :func:`make_solver` -- one state in plain Python floats: a filter in front of one environment
+  certifies one state per step, and numpy's per-call overhead on 1-element arrays costs
+  far more than the few dozen flops of the exact solution;
+* :func:`solve_batch` -- a batch, with the bounds narrowed in place and the binding row
+  kept as a small integer code until the end.
+
+Both use the same operations in the same order as the reference, so their results equal
+it bit for bit (``tests/test_scalar.py``). The NCBF's ``exp`` is numpy's in both:
+``math.exp`` differs from it by one ulp on about 5% of arguments.
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from typing import NamedTuple
 
 import numpy as np
 
 from ncbf_gym.params import ACCParams
 
-__all__ = ["ScalarConfig", "ScalarSolution", "solve"]
+__all__ = ["ScalarConfig", "ScalarSolution", "BatchSolution", "make_solver", "solve_batch"]
 
 _INF = math.inf
 
@@ -58,11 +66,6 @@ class ScalarSolution(NamedTuple):
     active: str
 
 
-def _resistance(v: float, p: ACCParams) -> float:
-    sign = 1.0 if v > 0.0 else (-1.0 if v < 0.0 else 0.0)
-    return p.r0 * sign + p.r1 * v + p.r2 * v * v
-
-
 def _barrier(cfg: ScalarConfig, v: float, z: float, vl: float, fv: float, fz: float):
     """``(h, Lf h, Lg h)`` of the chosen barrier, as :mod:`ncbf_gym.barriers` computes it."""
     p = cfg.params
@@ -89,16 +92,6 @@ def _barrier(cfg: ScalarConfig, v: float, z: float, vl: float, fv: float, fz: fl
     return None
 
 
-def _guard(v: float, z: float, vl: float, fv: float, fz: float, p: ACCParams):
-    """``(h_b, Lf h_b, Lg h_b)`` of the robust braking guard (lead braking at ``cd g``)."""
-    brake = p.cd * p.g
-    closing = v > vl
-    h = z - p.a0 - (v * v - vl * vl if closing else 0.0) / (2.0 * brake)
-    dh_dv = -v / brake if closing else 0.0
-    dh_dvl = vl / brake if closing else 0.0
-    return h, dh_dv * fv + fz - dh_dvl * brake, dh_dv / p.M
-
-
 def _interval(lo, hi, lo_lab, hi_lab, rows):
     """Narrow ``[lo, hi]`` by the rows ``c a + b >= 0``; the first row that sets a bound
     keeps its label on ties (``numpy.argmax`` semantics)."""
@@ -123,25 +116,170 @@ def _clamp(a_star: float, a_ref: float, lo: float, hi: float, lo_lab: str, hi_la
     return a, ("clf" if a_star != a_ref else "none")
 
 
-def solve(cfg: ScalarConfig, v: float, z: float, vl: float, u_ref: float) -> ScalarSolution:
-    """Certify one reference input ``u_ref`` [N] at the state ``(v, z, vl)`` [m/s, m, m/s].
+def make_solver(cfg: ScalarConfig) -> Callable[[float, float, float, float], ScalarSolution]:
+    """The scalar solver of ``cfg``: ``solve(v, z, vl, u_ref) -> ScalarSolution``.
 
-    The arguments must be finite floats with ``v, vl >= 0`` (the caller checks). The result
-    and the fallback of an infeasible QP are those of :func:`ncbf_gym.qp.solve_analytic`.
+    It certifies one reference input ``u_ref`` [N] at the state ``(v, z, vl)``
+    [m/s, m, m/s]; the arguments must be finite floats with ``v, vl >= 0`` (the caller
+    checks). The result and the fallback of an infeasible QP are those of
+    :func:`ncbf_gym.qp.solve_analytic`. The parameters are bound once, as closure
+    constants, so that a call is a few dozen float operations.
+    """
+    p = cfg.params
+    M, r0, r1, r2, a0 = p.M, p.r0, p.r1, p.r2, p.a0
+    brake = p.cd * p.g  # [m/s^2] as barriers.py computes it
+    two_brake = 2.0 * brake
+    in_lo, in_hi = -p.cd * p.g, p.ca * p.g
+    vmin, vmax, vT, chi3, pp = p.vmin, p.vmax, p.vT, p.chi3, p.p
+    kind, k_barrier, k_guard = cfg.barrier, cfg.barrier_gain, cfg.guard_gain
+    use_guard, use_clf = cfg.guard, cfg.clf
+
+    def solve(v: float, z: float, vl: float, u_ref: float) -> ScalarSolution:
+        fr = (r0 if v > 0.0 else (-r0 if v < 0.0 else 0.0)) + r1 * v + r2 * v * v
+        fv = -fr / M
+        fz = vl - v
+        rows = []
+        if kind == "none":
+            barrier = z - a0
+        else:
+            barrier, lf, lg = _barrier(cfg, v, z, vl, fv, fz)
+            rows.append(("barrier", lg * M, lf + k_barrier * barrier))
+        if v > vl:
+            guard = z - a0 - (v * v - vl * vl) / two_brake
+            dh_dv = -v / brake
+            g_lf = dh_dv * fv + fz - vl / brake * brake
+        else:
+            guard = z - a0 - 0.0 / two_brake
+            dh_dv = 0.0
+            g_lf = dh_dv * fv + fz - 0.0 * brake
+        if use_guard:
+            rows.append(("guard", dh_dv / M * M, g_lf + k_guard * guard))
+        const_ok = True
+        for _, c, b in rows:
+            if c == 0.0 and b < 0.0:
+                const_ok = False
+
+        a_ref = u_ref / M
+        fr_a = fr / M
+        sp_lo, sp_hi = fr_a - (v - vmin), fr_a + (vmax - v)
+        if use_clf:
+            err = v - vT
+            w = 2.0 * err / M * M
+            e = 2.0 * err * (-fr / M) + chi3 * (err * err)
+            pw = pp * w
+            a_star = (a_ref - pw * e) / (1.0 + pw * w) if w * a_ref + e > 0 else a_ref
+        else:
+            a_star = a_ref
+
+        # Input and speed rows first, then the safety rows (the batched order of labels).
+        lo, lo_lab = (sp_lo, "speed") if sp_lo > in_lo else (in_lo, "input")
+        hi, hi_lab = (sp_hi, "speed") if sp_hi < in_hi else (in_hi, "input")
+        lo, hi, lo_lab, hi_lab = _interval(lo, hi, lo_lab, hi_lab, rows)
+        feasible = lo <= hi and const_ok
+        if feasible:
+            a, active = _clamp(a_star, a_ref, lo, hi, lo_lab, hi_lab)
+        else:
+            lo2, hi2, lo2_lab, hi2_lab = _interval(in_lo, in_hi, "input", "input", rows)
+            if lo2 <= hi2:
+                a, active = _clamp(a_star, a_ref, lo2, hi2, lo2_lab, hi2_lab)
+            else:
+                lo3, hi3, _, _ = _interval(-_INF, _INF, "none", "none", rows)
+                target = (hi3 if hi3 < in_lo else lo3) if lo3 <= hi3 else hi3
+                a, active = min(max(target, in_lo), in_hi), "input"
+        slack = max(0.0, w * a + e) if use_clf else 0.0
+        a = min(max(a, in_lo), in_hi)
+        u = u_ref if a == a_ref else a * M
+        return ScalarSolution(u, feasible, slack, barrier, guard, active)
+
+    return solve
+
+
+# ---------------------------------------------------------------------- batched
+_LABELS = np.array(["none", "input", "speed", "barrier", "guard", "clf"], dtype=object)
+_NONE, _INPUT, _SPEED, _BARRIER, _GUARD, _CLF = range(6)
+_STATUS = np.array(["infeasible", "optimal"], dtype=object)
+
+
+class BatchSolution(NamedTuple):
+    """Certified inputs of a batch: the array fields of :class:`~ncbf_gym.filter.FilterResult`."""
+
+    u: np.ndarray
+    feasible: np.ndarray
+    slack: np.ndarray
+    barrier: np.ndarray
+    guard: np.ndarray
+    active: np.ndarray
+    status: np.ndarray
+
+
+def _narrow(lo, hi, lo_code, hi_code, rows):
+    """:func:`_interval` on arrays: ties keep the earlier row (``numpy.argmax`` semantics)."""
+    for code, c, b in rows:
+        with np.errstate(divide="ignore", invalid="ignore"):
+            bound = -b / c
+        up = (c > 0.0) & (bound > lo)
+        down = (c < 0.0) & (bound < hi)
+        lo, lo_code = np.where(up, bound, lo), np.where(up, code, lo_code)
+        hi, hi_code = np.where(down, bound, hi), np.where(down, code, hi_code)
+    return lo, hi, lo_code, hi_code
+
+
+def _clamp_batch(a_star, a_ref, lo, hi, lo_code, hi_code):
+    a = np.minimum(np.maximum(a_star, lo), hi)
+    code = np.where(a_star != a_ref, _CLF, _NONE)
+    code = np.where(a_star > hi, hi_code, code)
+    return a, np.where(a_star < lo, lo_code, code)
+
+
+def solve_batch(
+    cfg: ScalarConfig, v: np.ndarray, z: np.ndarray, vl: np.ndarray, u_ref: np.ndarray
+) -> BatchSolution:
+    """Certify a batch of reference inputs ``u_ref`` [N] at the states ``(v, z, vl)``.
+
+    The arguments must be float64 arrays of one shape, finite, with ``v, vl >= 0`` (the
+    caller checks). The results are those of :func:`ncbf_gym.qp.solve_analytic`.
     """
     p = cfg.params
     M = p.M
-    fr = _resistance(v, p)
+    fr = p.r0 * np.sign(v) + p.r1 * v + p.r2 * v * v
     fv = -fr / M
     fz = vl - v
     rows = []
-    lie = _barrier(cfg, v, z, vl, fv, fz)
-    if lie is not None:
-        rows.append(("barrier", lie[2] * M, lie[1] + cfg.barrier_gain * lie[0]))
-    guard = _guard(v, z, vl, fv, fz, p)
+    barrier = None
+    if cfg.barrier == "ncbf":
+        d1, d2 = p.d
+        theta = z - p.a0
+        vd, zd = v + d1, z + d2
+        norm = np.sqrt(vd * vd + zd * zd)
+        den = norm + p.r
+        den2 = den * den
+        e = np.exp(theta / den - p.Delta)
+        d_dz = e * (den - theta * zd / norm) / den2
+        d_dv = -e * theta * vd / (norm * den2)
+        barrier = e - 1.0
+        lf, lg = d_dv * fv + d_dz * fz, d_dv / M
+    elif cfg.barrier == "hocbf":
+        barrier = (vl - v) + cfg.hocbf_p1 * (z - p.a0)
+        lf, lg = -fv + cfg.hocbf_p1 * fz, np.full(v.shape, -1.0 / p.M)
+    elif cfg.barrier == "headway":
+        brake = p.cd * p.g
+        dv = vl - v
+        barrier = z - cfg.headway_time * v - dv * dv / (2.0 * brake)
+        dh_dv = -cfg.headway_time + dv / brake
+        lf, lg = dh_dv * fv + fz, dh_dv / p.M
+    if barrier is not None:
+        rows.append((_BARRIER, lg * M, lf + cfg.barrier_gain * barrier))
+    brake = p.cd * p.g
+    closing = v > vl
+    guard = z - p.a0 - np.where(closing, v * v - vl * vl, 0.0) / (2.0 * brake)
     if cfg.guard:
-        rows.append(("guard", guard[2] * M, guard[1] + cfg.guard_gain * guard[0]))
-    const_ok = all(c != 0.0 or b >= 0.0 for _, c, b in rows)
+        dh_dv = np.where(closing, -v / brake, 0.0)
+        dh_dvl = np.where(closing, vl / brake, 0.0)
+        g_lf = dh_dv * fv + fz - dh_dvl * brake
+        rows.append((_GUARD, dh_dv / M * M, g_lf + cfg.guard_gain * guard))
+    const_ok = np.ones(v.shape, dtype=bool)
+    for _, c, b in rows:
+        const_ok &= (c != 0.0) | (b >= 0.0)
 
     a_ref = u_ref / M
     in_lo, in_hi = -p.cd * p.g, p.ca * p.g
@@ -150,29 +288,34 @@ def solve(cfg: ScalarConfig, v: float, z: float, vl: float, u_ref: float) -> Sca
     if cfg.clf:
         err = v - p.vT
         w = 2.0 * err / M * M
-        e = 2.0 * err * (-fr / M) + p.chi3 * (err * err)
+        e_clf = 2.0 * err * (-fr / M) + p.chi3 * (err * err)
         pw = p.p * w
-        a_star = (a_ref - pw * e) / (1.0 + pw * w) if w * a_ref + e > 0 else a_ref
+        a_star = np.where(w * a_ref + e_clf > 0, (a_ref - pw * e_clf) / (1.0 + pw * w), a_ref)
     else:
         a_star = a_ref
 
-    # Input and speed rows first, then the safety rows (the batched order of labels).
-    lo, lo_lab = (sp_lo, "speed") if sp_lo > in_lo else (in_lo, "input")
-    hi, hi_lab = (sp_hi, "speed") if sp_hi < in_hi else (in_hi, "input")
-    lo, hi, lo_lab, hi_lab = _interval(lo, hi, lo_lab, hi_lab, rows)
-    feasible = lo <= hi and const_ok
-    if feasible:
-        a, active = _clamp(a_star, a_ref, lo, hi, lo_lab, hi_lab)
-    else:
-        lo2, hi2, lo2_lab, hi2_lab = _interval(in_lo, in_hi, "input", "input", rows)
-        if lo2 <= hi2:
-            a, active = _clamp(a_star, a_ref, lo2, hi2, lo2_lab, hi2_lab)
-        else:
-            lo3, hi3, _, _ = _interval(-_INF, _INF, "none", "none", rows)
-            target = (hi3 if hi3 < in_lo else lo3) if lo3 <= hi3 else hi3
-            a, active = min(max(target, in_lo), in_hi), "input"
-    slack = max(0.0, w * a + e) if cfg.clf else 0.0
-    a = min(max(a, in_lo), in_hi)
-    u = u_ref if a == a_ref else a * M
-    barrier = lie[0] if lie is not None else z - p.a0
-    return ScalarSolution(u, feasible, slack, barrier, guard[0], active)
+    above = sp_lo > in_lo
+    below = sp_hi < in_hi
+    lo, lo_code = np.where(above, sp_lo, in_lo), np.where(above, _SPEED, _INPUT)
+    hi, hi_code = np.where(below, sp_hi, in_hi), np.where(below, _SPEED, _INPUT)
+    lo, hi, lo_code, hi_code = _narrow(lo, hi, lo_code, hi_code, rows)
+    feasible = (lo <= hi) & const_ok
+    a, code = _clamp_batch(a_star, a_ref, lo, hi, lo_code, hi_code)
+    if not feasible.all():
+        bad = ~feasible
+        full = np.full(v.shape, in_lo), np.full(v.shape, in_hi)
+        lo2, hi2, lo2_code, hi2_code = _narrow(*full, _INPUT, _INPUT, rows)
+        a2, code2 = _clamp_batch(a_star, a_ref, lo2, hi2, lo2_code, hi2_code)
+        ok2 = lo2 <= hi2
+        inf = np.full(v.shape, _INF)
+        lo3, hi3, _, _ = _narrow(-inf, inf, _NONE, _NONE, rows)
+        target = np.where(lo3 <= hi3, np.where(hi3 < in_lo, hi3, lo3), hi3)
+        a3 = np.minimum(np.maximum(target, in_lo), in_hi)
+        a = np.where(bad, np.where(ok2, a2, a3), a)
+        code = np.where(bad, np.where(ok2, code2, _INPUT), code)
+    slack = np.maximum(0.0, w * a + e_clf) if cfg.clf else np.zeros(v.shape)
+    a = np.minimum(np.maximum(a, in_lo), in_hi)
+    u = np.where(a == a_ref, u_ref, a * M)
+    if barrier is None:
+        barrier = z - p.a0
+    return BatchSolution(u, feasible, slack, barrier, guard, _LABELS[code], _STATUS[feasible * 1])

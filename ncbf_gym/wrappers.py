@@ -286,7 +286,7 @@ class SafetyFilterWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         u_safe = float(res.u)
         a_safe = a if u_safe == u_nom else self.force_to_action(u_safe)
         obs, reward, terminated, truncated, info = self.env.step(
-            np.full(self._shape, a_safe, dtype=np.float64)
+            np.array([a_safe]) if self._shape == (1,) else np.full(self._shape, a_safe)
         )
         if "safety/u_safe" in info:
             raise ConfigError(

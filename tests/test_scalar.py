@@ -57,3 +57,28 @@ def test_scalar_path_equals_the_batched_path(barrier, guard, clf):
             assert got == expected, (name, i, got, expected)  # bit for bit
     if barrier != "none" or guard is not None:
         assert n_infeasible > 0  # the sample reaches the fallback
+
+
+@pytest.mark.parametrize(("barrier", "guard", "clf"), CONFIGS)
+def test_lean_batched_path_equals_the_reference_path(barrier, guard, clf):
+    flt = SafetyFilter(barrier=barrier, guard=guard, clf=clf, params=PARAMS)
+    states = _states(20000, seed=100 + CONFIGS.index((barrier, guard, clf)))
+    v, z, vl, u = (np.ascontiguousarray(c) for c in states.T)
+    lean = flt.certify(v, z, vl, u)
+    ref = flt._certify_reference(v, z, vl, u)
+    for name in (*FIELDS, "u_ref"):
+        got, want = getattr(lean, name), getattr(ref, name)
+        assert got.dtype == want.dtype and got.shape == want.shape, name
+        np.testing.assert_array_equal(got, want, err_msg=name)  # bit for bit
+    if barrier != "none" or guard is not None:
+        assert not lean.feasible.all() and lean.feasible.any()
+
+
+def test_filter_pickles_and_keeps_its_lean_path():
+    import pickle
+
+    flt = SafetyFilter(barrier="headway", guard="braking", clf=True, params=PARAMS)
+    clone = pickle.loads(pickle.dumps(flt))
+    for args in [(20.0, 30.0, 10.0, 5000.0), (0.0, 5.0, 0.0, -100.0), (40.0, 12.0, 0.0, 0.0)]:
+        a, b = clone.certify(*args), flt.certify(*args)
+        assert (a.u, a.active, a.feasible) == (b.u, b.active, b.feasible)
