@@ -65,7 +65,7 @@ VECTOR_ENTRY_POINTS: dict[str, str | None] = {
     ACC_ID: "ncbf_gym.envs.vector:ACCVectorEnv",
     ACC_NCBF_ID: "ncbf_gym.registration:make_filtered_acc_vector",
     ACC_HOCBF_ID: "ncbf_gym.registration:make_filtered_acc_vector",
-    ACC_HIGHWAY_ID: None,  # highway-env has no batched form: gym.make_vec uses sync/async
+    ACC_HIGHWAY_ID: None,  # highway-env steps one simulation per env: default vectorisation
     ACC_HIGHWAY_NCBF_ID: None,
 }
 

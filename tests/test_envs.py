@@ -17,6 +17,8 @@ from ncbf_gym.envs.acc import top_speed
 from ncbf_gym.envs.vector import ACCVectorEnv
 from ncbf_gym.lead import LEAD_PROFILES, make_lead
 from ncbf_gym.registration import (
+    ACC_HIGHWAY_ID,
+    ACC_HIGHWAY_NCBF_ID,
     ACC_HOCBF_ID,
     ACC_ID,
     ACC_NCBF_ID,
@@ -36,7 +38,13 @@ def _messages(caught) -> list[str]:
 
 # ---------------------------------------------------------------------- registry
 def test_ids_are_registered_idempotently():
-    assert set(ENV_IDS) == {ACC_ID, ACC_NCBF_ID, ACC_HOCBF_ID}
+    assert set(ENV_IDS) == {
+        ACC_ID,
+        ACC_NCBF_ID,
+        ACC_HOCBF_ID,
+        ACC_HIGHWAY_ID,
+        ACC_HIGHWAY_NCBF_ID,
+    }
     specs = {env_id: gym.spec(env_id) for env_id in ENV_IDS}
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
