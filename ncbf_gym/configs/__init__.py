@@ -1,0 +1,182 @@
+"""The YAML configs shipped with ncbf-gym, and the strict checks their loaders share.
+
+Files (package data, so ``pip install .`` has them):
+
+* ``benchmark.yaml``: the default grid of ``ncbf-gym benchmark``
+  (:class:`ncbf_gym.benchmark.BenchmarkConfig`);
+* ``ppo.yaml``: PPO hyperparameters per env id, rl-baselines3-zoo style
+  (:class:`ncbf_gym.training.PPOConfig`).
+
+Every loader rejects unknown keys, wrong types, out-of-range values and unknown names with
+a :class:`~ncbf_gym.errors.ConfigError` that names the value and the valid choices, before
+any work starts.
+
+The filter presets, by the name ``--filter`` and the benchmark's ``filters`` take
+(:data:`FILTERS`):
+
+================ ============================================ ===========================
+name             :class:`~ncbf_gym.wrappers.SafetyFilterWrapper` what it is
+================ ============================================ ===========================
+``none``         no wrapper                                   the policy unfiltered
+``ncbf_paper``   ``barrier="ncbf", guard=None``               the paper's NCBF as published
+``ncbf``         ``barrier="ncbf", guard="braking"``          NCBF + braking guard (default)
+``hocbf``        ``barrier="hocbf", guard=None``              HOCBF of Xiao & Belta
+``headway``      ``barrier="headway", guard=None``            time-headway CBF (Ames et al.)
+================ ============================================ ===========================
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from ncbf_gym.errors import ConfigError
+
+__all__ = [
+    "FILTERS",
+    "FILTER_LABELS",
+    "config_path",
+    "load_yaml",
+    "check_keys",
+    "check_int",
+    "check_float",
+    "check_str",
+    "check_bool",
+    "check_choice",
+    "wrap_filter",
+]
+
+FILTERS: dict[str, dict[str, Any] | None] = {
+    "none": None,
+    "ncbf_paper": {"barrier": "ncbf", "guard": None},
+    "ncbf": {"barrier": "ncbf", "guard": "braking"},
+    "hocbf": {"barrier": "hocbf", "guard": None},
+    "headway": {"barrier": "headway", "guard": None},
+}
+"""Filter presets by name: ``SafetyFilterWrapper`` arguments, ``None`` for no filter."""
+
+FILTER_LABELS = {
+    "none": "none",
+    "ncbf_paper": "NCBF (paper)",
+    "ncbf": "NCBF + guard",
+    "hocbf": "HOCBF",
+    "headway": "headway CBF",
+}
+"""Display names of the filter presets (tables, plots)."""
+
+
+def config_path(name: str) -> Path:
+    """Path of a shipped config file, e.g. ``config_path("benchmark.yaml")``."""
+    return Path(str(resources.files("ncbf_gym") / "configs" / name))
+
+
+def load_yaml(path: str | Path) -> dict[str, Any]:
+    """Read a YAML file whose top level is a mapping.
+
+    Raises:
+        ConfigError: The file is missing, is not valid YAML or is not a mapping.
+    """
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except OSError as exc:
+        raise ConfigError(f"config file {str(path)!r} cannot be read: {exc}") from exc
+    try:
+        data = yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        raise ConfigError(f"config file {str(path)!r} is not valid YAML: {exc}") from exc
+    if data is None:
+        data = {}
+    if not isinstance(data, Mapping):
+        raise ConfigError(
+            f"config file {str(path)!r} is invalid: expected a mapping at the top level, "
+            f"got {type(data).__name__}"
+        )
+    return dict(data)
+
+
+def check_keys(where: str, value: Any, valid: Sequence[str], required: Sequence[str] = ()):
+    """``value`` as a dict whose keys are all in ``valid`` and include ``required``."""
+    if not isinstance(value, Mapping):
+        raise ConfigError(f"{where} is invalid: expected a mapping, got {value!r}")
+    unknown = sorted(str(k) for k in set(value) - set(valid))
+    if unknown:
+        raise ConfigError(f"unknown key(s) {unknown} in {where}; valid keys are {list(valid)}")
+    missing = [k for k in required if k not in value]
+    if missing:
+        raise ConfigError(f"{where} is missing the key(s) {missing}")
+    return dict(value)
+
+
+def check_int(where: str, value: Any, lo: int | None = None, hi: int | None = None) -> int:
+    """``value`` as an int in ``[lo, hi]`` (either bound optional)."""
+    if isinstance(value, bool) or not isinstance(value, int):
+        raise ConfigError(f"{where}={value!r} is invalid: expected an integer")
+    if (lo is not None and value < lo) or (hi is not None and value > hi):
+        raise ConfigError(f"{where}={value!r} is out of range: expected an integer in [{lo}, {hi}]")
+    return int(value)
+
+
+def check_float(
+    where: str,
+    value: Any,
+    lo: float = -math.inf,
+    hi: float = math.inf,
+    *,
+    lo_open: bool = False,
+) -> float:
+    """``value`` as a finite float in ``[lo, hi]`` (``(lo, hi]`` with ``lo_open``)."""
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise ConfigError(f"{where}={value!r} is invalid: expected a number")
+    x = float(value)
+    ok = math.isfinite(x) and (x > lo if lo_open else x >= lo) and x <= hi
+    if not ok:
+        left = "(" if lo_open else "["
+        raise ConfigError(
+            f"{where}={value!r} is out of range: expected a value in {left}{lo}, {hi}]"
+        )
+    return x
+
+
+def check_str(where: str, value: Any) -> str:
+    """``value`` as a non-empty string."""
+    if not isinstance(value, str) or not value:
+        raise ConfigError(f"{where}={value!r} is invalid: expected a non-empty string")
+    return value
+
+
+def check_bool(where: str, value: Any) -> bool:
+    """``value`` as a bool (YAML ``true``/``false``)."""
+    if not isinstance(value, bool):
+        raise ConfigError(f"{where}={value!r} is invalid: expected true or false")
+    return value
+
+
+def check_choice(where: str, value: Any, valid: Sequence[Any]) -> Any:
+    """``value`` if it is one of ``valid``, else a ``ConfigError`` listing them."""
+    if isinstance(value, (list, dict)) or value not in valid:
+        raise ConfigError(f"unknown {where} {value!r}; valid choices are {list(valid)}")
+    return value
+
+
+def wrap_filter(env: Any, name: str, **options: Any) -> Any:
+    """``env`` behind the filter preset ``name`` (:data:`FILTERS`); ``none`` returns ``env``.
+
+    Args:
+        env: A Gymnasium ACC env.
+        name: A :data:`FILTERS` name.
+        **options: More :class:`~ncbf_gym.wrappers.SafetyFilterWrapper` arguments
+            (``time_solver``, ``log_path``, gains).
+    """
+    check_choice("filter", name, tuple(FILTERS))
+    preset = FILTERS[name]
+    if preset is None:
+        return env
+    from ncbf_gym.wrappers import SafetyFilterWrapper
+
+    return SafetyFilterWrapper(env, **preset, **options)

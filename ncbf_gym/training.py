@@ -1,0 +1,539 @@
+"""``ncbf-gym train``: PPO (stable-baselines3) on the ACC environments, with or without a
+safety filter, configured by ``configs/ppo.yaml``.
+
+The config follows rl-baselines3-zoo's ``hyperparams/ppo.yml``: one block per env id; the
+keys of a block are the run's settings (:data:`RUN_KEYS`) and, beside them, keyword
+arguments of ``stable_baselines3.PPO`` (:data:`PPO_KEYS`). Unknown keys, wrong types and
+out-of-range values are a :class:`~ncbf_gym.errors.ConfigError` before any work starts.
+
+A run writes into its output directory:
+
+* ``model.zip``: the trained model (``agents.ppo.load_ppo(path)`` or ``PPO.load``);
+* ``config.yaml``: the resolved config (env id, every setting, every PPO argument);
+* ``train_summary.json``: totals over training (steps, episodes, collisions, violations,
+  interventions, infeasible QPs) and the final evaluation;
+* ``tb/ppo_1/``: TensorBoard logs: SB3's ``rollout/`` and ``train/`` scalars and, per
+  rollout, from :class:`SafetyCallback`: ``safety/intervention_rate``,
+  ``safety/infeasible_rate``, ``safety/fallback_rate``, ``safety/collisions``,
+  ``safety/cost`` (violating steps), ``safety/cost_rate`` and ``safety/episodes``.
+"""
+
+from __future__ import annotations
+
+import copy
+import dataclasses
+import json
+import logging
+import math
+import time
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+import yaml
+
+from ncbf_gym import __version__
+from ncbf_gym.configs import (
+    FILTERS,
+    check_bool,
+    check_choice,
+    check_float,
+    check_int,
+    check_keys,
+    config_path,
+    load_yaml,
+    wrap_filter,
+)
+from ncbf_gym.errors import ConfigError
+from ncbf_gym.lead import LEAD_PROFILES
+from ncbf_gym.registration import ACC_ID
+
+try:
+    from stable_baselines3.common.callbacks import BaseCallback as _BaseCallback
+except ImportError:  # pragma: no cover - without the rl extra the callbacks cannot be built
+    _BaseCallback = object
+
+__all__ = [
+    "RUN_KEYS",
+    "PPO_KEYS",
+    "PPOConfig",
+    "load_ppo_config",
+    "SafetyCallback",
+    "ProgressCallback",
+    "evaluate",
+    "train",
+]
+
+logger = logging.getLogger(__name__)
+
+TRAIN_ENV_IDS = (ACC_ID,)
+"""Env ids ``ncbf-gym train`` accepts (the filter is added by ``--filter``)."""
+
+RUN_KEYS = (
+    "n_timesteps",
+    "policy",
+    "n_envs",
+    "seed",
+    "filter",
+    "env_kwargs",
+    "obs_scale",
+    "eval_episodes",
+    "eval_leads",
+)
+"""Settings of a run (the other keys of a block are PPO arguments)."""
+
+
+def _pos_int(where, v):
+    return check_int(where, v, 1)
+
+
+def _unit(where, v):
+    return check_float(where, v, 0.0, 1.0)
+
+
+def _pos(where, v):
+    return check_float(where, v, 0.0, lo_open=True)
+
+
+def _nonneg(where, v):
+    return check_float(where, v, 0.0)
+
+
+def _opt_pos(where, v):
+    return None if v is None else _pos(where, v)
+
+
+def _policy_kwargs(where, v):
+    d = check_keys(where, v, ("net_arch", "log_std_init", "ortho_init"))
+    if "net_arch" in d:
+        arch = d["net_arch"]
+        if isinstance(arch, Mapping):
+            arch = check_keys(f"{where}.net_arch", arch, ("pi", "vf"), ("pi", "vf"))
+            layers = [*arch["pi"], *arch["vf"]]
+        else:
+            layers = arch
+        if not isinstance(layers, list) or not layers:
+            raise ConfigError(f"{where}.net_arch={d['net_arch']!r} is invalid: expected a list")
+        for x in layers:
+            check_int(f"{where}.net_arch[]", x, 1, 4096)
+    if "log_std_init" in d:
+        d["log_std_init"] = check_float(f"{where}.log_std_init", d["log_std_init"], -10, 10)
+    if "ortho_init" in d:
+        check_bool(f"{where}.ortho_init", d["ortho_init"])
+    return d
+
+
+PPO_KEYS: dict[str, Any] = {
+    "learning_rate": _pos,
+    "n_steps": lambda w, v: check_int(w, v, 2),
+    "batch_size": lambda w, v: check_int(w, v, 2),
+    "n_epochs": _pos_int,
+    "gamma": lambda w, v: check_float(w, v, 0.0, 1.0, lo_open=True),
+    "gae_lambda": _unit,
+    "clip_range": _pos,
+    "clip_range_vf": _opt_pos,
+    "normalize_advantage": check_bool,
+    "ent_coef": _nonneg,
+    "vf_coef": _nonneg,
+    "max_grad_norm": _pos,
+    "target_kl": _opt_pos,
+    "policy_kwargs": _policy_kwargs,
+}
+"""PPO arguments a block may set, with their checks."""
+
+
+@dataclasses.dataclass(frozen=True)
+class PPOConfig:
+    """A validated PPO run (one block of ``ppo.yaml`` with the command line's overrides).
+
+    Attributes:
+        env_id: The env id trained on.
+        n_timesteps: Environment steps of training.
+        policy: SB3 policy name.
+        n_envs: Environments stepped together (``DummyVecEnv``).
+        seed: Seed of SB3 and the environments.
+        filter: Filter preset (:data:`ncbf_gym.configs.FILTERS`) around every training env.
+        env_kwargs: ``gym.make`` keyword arguments (``lead``, ``v0``, ``z0``, ``params``).
+        obs_scale: Observation scales ``[v, z, v_lead]`` [m/s, m, m/s] inside the policy.
+        eval_episodes: Episodes per lead profile of the final evaluation.
+        eval_leads: Lead profiles of the final evaluation (built-in names).
+        ppo: Keyword arguments of ``stable_baselines3.PPO``.
+    """
+
+    env_id: str = ACC_ID
+    n_timesteps: int = 150_000
+    policy: str = "MlpPolicy"
+    n_envs: int = 4
+    seed: int = 0
+    filter: str = "none"
+    env_kwargs: dict[str, Any] = dataclasses.field(default_factory=dict)
+    obs_scale: tuple[float, float, float] = (30.0, 100.0, 30.0)
+    eval_episodes: int = 20
+    eval_leads: tuple[str, ...] = ("constant", "random")
+    ppo: dict[str, Any] = dataclasses.field(default_factory=dict)
+
+    @classmethod
+    def from_block(cls, env_id: str, block: Mapping[str, Any], where: str) -> PPOConfig:
+        """Validate one env id's block."""
+        block = check_keys(where, block, (*RUN_KEYS, *PPO_KEYS))
+        kw: dict[str, Any] = {"env_id": env_id}
+        if "n_timesteps" in block:
+            kw["n_timesteps"] = check_int(f"{where}.n_timesteps", block["n_timesteps"], 1)
+        if "policy" in block:
+            kw["policy"] = check_choice(f"policy ({where}.policy)", block["policy"], ("MlpPolicy",))
+        if "n_envs" in block:
+            kw["n_envs"] = check_int(f"{where}.n_envs", block["n_envs"], 1, 64)
+        if "seed" in block:
+            kw["seed"] = check_int(f"{where}.seed", block["seed"], 0)
+        if "filter" in block:
+            kw["filter"] = check_choice(f"filter ({where}.filter)", block["filter"], tuple(FILTERS))
+        if "env_kwargs" in block:
+            env_kwargs = check_keys(
+                f"{where}.env_kwargs", block["env_kwargs"], ("lead", "v0", "z0", "params")
+            )
+            lead = env_kwargs.get("lead", "constant")
+            if isinstance(lead, str):
+                check_choice(f"lead profile ({where}.env_kwargs.lead)", lead, LEAD_PROFILES)
+            kw["env_kwargs"] = env_kwargs
+        if "obs_scale" in block:
+            scale = block["obs_scale"]
+            if not isinstance(scale, list) or len(scale) != 3:
+                raise ConfigError(
+                    f"{where}.obs_scale={scale!r} is invalid: expected three scales [v, z, v_lead]"
+                )
+            kw["obs_scale"] = tuple(_pos(f"{where}.obs_scale[]", s) for s in scale)
+        if "eval_episodes" in block:
+            kw["eval_episodes"] = check_int(f"{where}.eval_episodes", block["eval_episodes"], 0)
+        if "eval_leads" in block:
+            leads = block["eval_leads"]
+            if not isinstance(leads, list):
+                raise ConfigError(f"{where}.eval_leads={leads!r} is invalid: expected a list")
+            kw["eval_leads"] = tuple(
+                check_choice(f"lead profile ({where}.eval_leads)", x, LEAD_PROFILES) for x in leads
+            )
+        kw["ppo"] = {k: PPO_KEYS[k](f"{where}.{k}", v) for k, v in block.items() if k in PPO_KEYS}
+        config = cls(**kw)
+        config.check()
+        return config
+
+    def check(self) -> None:
+        """Cross-field checks (``batch_size`` must divide a rollout sensibly, ...)."""
+        n_steps = self.ppo.get("n_steps", 2048)
+        batch = self.ppo.get("batch_size", 64)
+        if batch > n_steps * self.n_envs:
+            raise ConfigError(
+                f"batch_size={batch} is out of range: expected <= n_steps * n_envs = "
+                f"{n_steps * self.n_envs}"
+            )
+
+    def replace(self, **changes: Any) -> PPOConfig:
+        """A copy with some fields changed, validated again."""
+        if "filter" in changes:
+            check_choice("filter", changes["filter"], tuple(FILTERS))
+        if "n_timesteps" in changes:
+            check_int("timesteps", changes["n_timesteps"], 1)
+        if "seed" in changes:
+            check_int("seed", changes["seed"], 0)
+        config = dataclasses.replace(self, **changes)
+        config.check()
+        return config
+
+    def to_dict(self) -> dict[str, Any]:
+        """The resolved config as a zoo-style block (YAML-ready)."""
+        block: dict[str, Any] = {
+            "n_timesteps": self.n_timesteps,
+            "policy": self.policy,
+            "n_envs": self.n_envs,
+            "seed": self.seed,
+            "filter": self.filter,
+            "env_kwargs": copy.deepcopy(self.env_kwargs),
+            "obs_scale": list(self.obs_scale),
+            "eval_episodes": self.eval_episodes,
+            "eval_leads": list(self.eval_leads),
+            **copy.deepcopy(self.ppo),
+        }
+        return {self.env_id: block}
+
+
+def load_ppo_config(path: str | Path | None = None, env_id: str = ACC_ID) -> PPOConfig:
+    """Load the block of ``env_id`` from a zoo-style PPO config (default: the shipped one).
+
+    Raises:
+        ConfigError: The file is invalid, has no block for ``env_id``, or a block has an
+            unknown key or a bad value.
+    """
+    path = config_path("ppo.yaml") if path is None else Path(path)
+    data = load_yaml(path)
+    check_choice("env id", env_id, TRAIN_ENV_IDS)
+    for key in data:
+        check_choice(f"env id (top-level key of {path.name})", key, TRAIN_ENV_IDS)
+    if env_id not in data:
+        raise ConfigError(f"{path} has no block for env id {env_id!r}")
+    return PPOConfig.from_block(env_id, data[env_id] or {}, f"{path.name}[{env_id}]")
+
+
+# ---------------------------------------------------------------------- callbacks
+class _Totals:
+    KEYS = ("steps", "episodes", "collisions", "cost", "interventions", "infeasible", "fallbacks")
+
+    def __init__(self) -> None:
+        for k in self.KEYS:
+            setattr(self, k, 0)
+
+    def add(self, info: Mapping[str, Any], done: bool) -> None:
+        self.steps += 1
+        self.episodes += bool(done)
+        self.collisions += bool(info.get("collision", False))
+        self.cost += float(info.get("cost", 0.0))
+        self.interventions += bool(info.get("safety/intervened", False))
+        self.infeasible += not bool(info.get("safety/feasible", True))
+        self.fallbacks += bool(info.get("safety/fallback", False))
+
+    def as_dict(self) -> dict[str, float]:
+        return {k: getattr(self, k) for k in self.KEYS}
+
+
+class SafetyCallback(_BaseCallback):
+    """Per-rollout safety scalars for TensorBoard, and totals over the whole run.
+
+    Reads ``self.locals["infos"]`` (the env's ``collision`` and ``cost``, the wrapper's
+    ``safety/intervened``, ``safety/feasible``, ``safety/fallback``; an unfiltered env
+    counts as never intervening) and records at the end of each rollout:
+    ``safety/intervention_rate``, ``safety/infeasible_rate`` and ``safety/fallback_rate``
+    (per step), ``safety/collisions`` (episodes that ended in a collision), ``safety/cost``
+    (steps that ended with ``z < a0``), ``safety/cost_rate`` and ``safety/episodes``.
+
+    Attributes:
+        totals: Counts over the whole run (``steps``, ``episodes``, ``collisions``,
+            ``cost``, ``interventions``, ``infeasible``, ``fallbacks``).
+    """
+
+    def __init__(self) -> None:
+        super().__init__(verbose=0)
+        self.totals = _Totals()
+        self._rollout = _Totals()
+
+    def _on_rollout_start(self) -> None:
+        self._rollout = _Totals()
+
+    def _on_step(self) -> bool:
+        for info, done in zip(self.locals["infos"], self.locals["dones"], strict=True):
+            self._rollout.add(info, bool(done))
+            self.totals.add(info, bool(done))
+        return True
+
+    def _on_rollout_end(self) -> None:
+        r = self._rollout
+        n = max(r.steps, 1)
+        self.logger.record("safety/intervention_rate", r.interventions / n)
+        self.logger.record("safety/infeasible_rate", r.infeasible / n)
+        self.logger.record("safety/fallback_rate", r.fallbacks / n)
+        self.logger.record("safety/collisions", r.collisions)
+        self.logger.record("safety/cost", r.cost)
+        self.logger.record("safety/cost_rate", r.cost / n)
+        self.logger.record("safety/episodes", r.episodes)
+
+
+class ProgressCallback(_BaseCallback):
+    """A tqdm progress bar over the training steps.
+
+    Args:
+        disable: ``True`` hides it; ``None`` (default) shows it only on a TTY.
+    """
+
+    def __init__(self, disable: bool | None = None) -> None:
+        super().__init__(verbose=0)
+        self.disable = disable
+        self._bar = None
+
+    def _on_training_start(self) -> None:
+        from tqdm.auto import tqdm
+
+        total = int(self.locals["total_timesteps"]) - int(self.model.num_timesteps)
+        self._bar = tqdm(total=total, unit="step", desc="train", disable=self.disable)
+
+    def _on_step(self) -> bool:
+        self._bar.update(self.training_env.num_envs)
+        return True
+
+    def _on_training_end(self) -> None:
+        if self._bar is not None:
+            self._bar.close()
+
+
+# ---------------------------------------------------------------------- envs, evaluation
+def make_env(env_id: str, filter_name: str, env_kwargs: Mapping[str, Any]) -> gym.Env:
+    """``gym.make(env_id, **env_kwargs)`` behind the filter preset ``filter_name``."""
+    return wrap_filter(gym.make(env_id, **dict(env_kwargs)), filter_name)
+
+
+def evaluate(
+    policy: Any,
+    env_id: str = ACC_ID,
+    filter_name: str = "none",
+    env_kwargs: Mapping[str, Any] | None = None,
+    leads: Sequence[str] = ("constant",),
+    episodes: int = 20,
+    seed: int = 10_000,
+) -> dict[str, dict[str, float]]:
+    """Run a policy deterministically and count rewards, collisions and violations.
+
+    Args:
+        policy: Anything with SB3's ``predict`` (an agent or an SB3 model).
+        env_id: Env id.
+        filter_name: Filter preset around the env.
+        env_kwargs: ``gym.make`` arguments (``lead`` is replaced by each of ``leads``).
+        leads: Lead profiles to evaluate on.
+        episodes: Episodes per lead; episode ``i`` is reset with ``seed + i``.
+        seed: First seed.
+
+    Returns:
+        Per lead: ``episodes``, ``mean_reward``, ``std_reward`` [-], ``collisions``
+        (episodes), ``violations`` (steps with ``z < a0``), ``violating_episodes``,
+        ``intervention_rate`` (per step).
+    """
+    out: dict[str, dict[str, float]] = {}
+    for lead in leads:
+        env = make_env(env_id, filter_name, {**dict(env_kwargs or {}), "lead": lead})
+        returns, collisions, violations, bad_eps, interventions, steps = [], 0, 0.0, 0, 0, 0
+        for i in range(episodes):
+            obs, _ = env.reset(seed=seed + i)
+            ret, cost, done = 0.0, 0.0, False
+            while not done:
+                action, _ = policy.predict(obs, deterministic=True)
+                obs, reward, terminated, truncated, info = env.step(action)
+                ret += float(reward)
+                cost += float(info["cost"])
+                interventions += bool(info.get("safety/intervened", False))
+                steps += 1
+                collisions += bool(info["collision"])
+                done = terminated or truncated
+            returns.append(ret)
+            violations += cost
+            bad_eps += cost > 0
+        env.close()
+        out[lead] = {
+            "episodes": episodes,
+            "mean_reward": float(np.mean(returns)) if returns else math.nan,
+            "std_reward": float(np.std(returns)) if returns else math.nan,
+            "collisions": collisions,
+            "violations": int(violations),
+            "violating_episodes": int(bad_eps),
+            "intervention_rate": interventions / steps if steps else 0.0,
+        }
+    return out
+
+
+# ---------------------------------------------------------------------- train
+@dataclasses.dataclass(frozen=True)
+class TrainResult:
+    """What :func:`train` produced.
+
+    Attributes:
+        config: The resolved config.
+        summary: The contents of ``train_summary.json``.
+        paths: ``model``, ``config``, ``summary``, ``tensorboard`` -> path.
+    """
+
+    config: PPOConfig
+    summary: dict[str, Any]
+    paths: dict[str, Path]
+
+
+def train(config: PPOConfig, out: str | Path, *, progress: bool | None = None) -> TrainResult:
+    """Train PPO as ``config`` says and write the model, config, summary and logs to ``out``.
+
+    Args:
+        config: A validated :class:`PPOConfig`.
+        out: Output directory (created if missing).
+        progress: Show a tqdm bar (``None``: only on a TTY).
+
+    Returns:
+        A :class:`TrainResult`.
+    """
+    import torch
+    from stable_baselines3.common.monitor import Monitor
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    from agents.ppo import train_ppo
+
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    torch.set_num_threads(1)  # a 64x64 MLP: one thread is as fast, and deterministic
+    paths = {
+        "model": out / "model.zip",
+        "config": out / "config.yaml",
+        "summary": out / "train_summary.json",
+        "tensorboard": out / "tb",
+    }
+    resolved = config.to_dict()
+    paths["config"].write_text(yaml.safe_dump(resolved, sort_keys=False))
+
+    def factory(i: int):
+        def make():
+            return Monitor(make_env(config.env_id, config.filter, config.env_kwargs))
+
+        return make
+
+    venv = DummyVecEnv([factory(i) for i in range(config.n_envs)])
+    safety = SafetyCallback()
+    callbacks = [safety, ProgressCallback(disable=None if progress is None else not progress)]
+    logger.info(
+        "training PPO on %s, filter=%s, %d steps, %d envs",
+        config.env_id,
+        config.filter,
+        config.n_timesteps,
+        config.n_envs,
+    )
+    t0 = time.perf_counter()
+    model = train_ppo(
+        venv,
+        config.n_timesteps,
+        policy=config.policy,
+        hyperparams=config.ppo,
+        obs_scale=config.obs_scale,
+        seed=config.seed,
+        tensorboard_log=paths["tensorboard"],
+        tb_log_name="ppo",
+        callback=callbacks,
+    )
+    seconds = time.perf_counter() - t0
+    venv.close()
+    model.save(str(paths["model"]))
+    logger.info("trained in %.1f s; evaluating", seconds)
+    evaluation = evaluate(
+        model,
+        config.env_id,
+        config.filter,
+        config.env_kwargs,
+        leads=config.eval_leads,
+        episodes=config.eval_episodes,
+    )
+    t = safety.totals
+    summary = {
+        "env_id": config.env_id,
+        "filter": config.filter,
+        "timesteps": int(model.num_timesteps),
+        "episodes": int(t.episodes),
+        "collisions": int(t.collisions),
+        "violations": int(t.cost),
+        "interventions": int(t.interventions),
+        "intervention_rate": t.interventions / t.steps if t.steps else 0.0,
+        "infeasible_steps": int(t.infeasible),
+        "fallback_steps": int(t.fallbacks),
+        "wall_time_s": round(seconds, 2),
+        "steps_per_s": round(t.steps / seconds, 1) if seconds > 0 else None,
+        "final_evaluation": {
+            "filter": config.filter,
+            "deterministic": True,
+            "first_seed": 10_000,
+            "leads": evaluation,
+        },
+        "ncbf_gym_version": __version__,
+    }
+    paths["summary"].write_text(json.dumps(summary, indent=2) + "\n")
+    for name, path in paths.items():
+        logger.info("wrote %s: %s", name, path)
+    return TrainResult(config=config, summary=summary, paths=paths)
