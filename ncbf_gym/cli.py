@@ -4,6 +4,10 @@ Subcommands::
 
     ncbf-gym reproduce   [--out DIR]     the paper's Section V: figures, CSV, summary
     ncbf-gym feasibility [--out DIR]     Theorem 2 against the exact QP over (v, z)
+    ncbf-gym train       [--config F] [--filter NAME] [--timesteps N] [--out DIR]
+    ncbf-gym benchmark   [--config F] [--out DIR] [--quick] [--agents ...] [--seeds N]
+    ncbf-gym record      [--env ID] [--policy P] [--out F.gif|F.mp4] [--seed N]
+    ncbf-gym bench       [--quick] [--out DIR] [--backends ...]   speed, with the goal ratios
 
 Progress goes to ``logging`` (stderr); the short final summary and the paths written go
 to stdout. Bad arguments and any :class:`~ncbf_gym.errors.NCBFError` end with exit code 2
@@ -86,7 +90,69 @@ def build_parser() -> argparse.ArgumentParser:
     feas.add_argument(
         "--n-z", type=_grid_points, default=301, help="grid points in z (default 301)"
     )
+    _add_train_benchmark(sub)
+    _add_record(sub)
+    _add_bench(sub)
     return parser
+
+
+# ---------------------------------------------------------------------- train, benchmark
+def _positive_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"{value} is invalid: expected an integer >= 1")
+    return value
+
+
+def _add_train_benchmark(sub) -> None:
+    train = sub.add_parser(
+        "train",
+        help="train PPO (stable-baselines3) on ACC-v0, with or without a safety filter",
+        description=(
+            "Train PPO with the block of --env-id in a zoo-style PPO config (default: the "
+            "shipped configs/ppo.yaml); write model.zip, config.yaml (resolved), "
+            "train_summary.json and TensorBoard logs (tb/) into --out. Needs the rl extra."
+        ),
+    )
+    train.add_argument("--config", type=Path, default=None, help="PPO config YAML")
+    train.add_argument(
+        "--filter",
+        default=None,
+        metavar="NAME",
+        help="filter preset: none, ncbf_paper, ncbf (NCBF + braking guard), hocbf, headway "
+        "(default: the config's)",
+    )
+    train.add_argument(
+        "--timesteps", type=_positive_int, default=None, help="training steps (default: config's)"
+    )
+    train.add_argument("--seed", type=int, default=None, help="seed (default: the config's)")
+    train.add_argument("--env-id", default="ncbf_gym/ACC-v0", help="env id (block of the config)")
+    train.add_argument(
+        "--out", type=Path, default=None, help="output directory (default results/train/FILTER)"
+    )
+
+    bench = sub.add_parser(
+        "benchmark",
+        help="agents x filters x lead scenarios x seeds: episodes.csv, summary.md, plots",
+        description=(
+            "Run the benchmark grid of a benchmark config (default: the shipped "
+            "configs/benchmark.yaml) and write episodes.csv, timing.csv, summary.md, "
+            "summary.json, PNG plots and the resolved config.yaml into --out."
+        ),
+    )
+    bench.add_argument("--config", type=Path, default=None, help="benchmark config YAML")
+    bench.add_argument(
+        "--out", type=Path, default=None, help="output directory (default results/<timestamp>)"
+    )
+    bench.add_argument("--quick", action="store_true", help="the config's reduced grid")
+    bench.add_argument("--agents", nargs="+", metavar="NAME", help="only these agents")
+    bench.add_argument("--filters", nargs="+", metavar="NAME", help="only these filters")
+    bench.add_argument("--scenarios", nargs="+", metavar="NAME", help="only these scenarios")
+    bench.add_argument("--seeds", type=_positive_int, default=None, help="number of seeds 0..N-1")
+    bench.add_argument("--workers", type=_positive_int, default=None, help="local worker processes")
 
 
 def _prepare_out(out: Path) -> Path:
@@ -178,7 +244,215 @@ def _cmd_feasibility(args: argparse.Namespace) -> int:
     return 0
 
 
-_COMMANDS = {"reproduce": _cmd_reproduce, "feasibility": _cmd_feasibility}
+def _cmd_train(args: argparse.Namespace) -> int:
+    from ncbf_gym.training import load_ppo_config, train
+
+    config = load_ppo_config(args.config, env_id=args.env_id)
+    changes = {}
+    if args.filter is not None:
+        changes["filter"] = args.filter
+    if args.timesteps is not None:
+        changes["n_timesteps"] = args.timesteps
+    if args.seed is not None:
+        changes["seed"] = args.seed
+    config = config.replace(**changes)
+    out = _prepare_out(args.out or Path("results/train") / config.filter)
+    result = train(config, out)
+    s = result.summary
+    lines = [
+        f"train: {s['timesteps']} steps in {s['wall_time_s']:.1f} s, filter={s['filter']}, "
+        f"results in {out}",
+        f"  training: {s['episodes']} episodes, {s['collisions']} collisions, "
+        f"{s['violations']} steps below a0, intervention rate {s['intervention_rate']:.3f}",
+    ]
+    for lead, e in s["final_evaluation"]["leads"].items():
+        lines.append(
+            f"  evaluation ({lead}, {e['episodes']} episodes): reward {e['mean_reward']:.1f} "
+            f"+- {e['std_reward']:.1f}, {e['collisions']} collisions, "
+            f"{e['violations']} steps below a0"
+        )
+    lines += [f"  wrote {path}" for path in result.paths.values()]
+    _write(lines)
+    return 0
+
+
+def _cmd_benchmark(args: argparse.Namespace) -> int:
+    from ncbf_gym.benchmark import load_benchmark_config, run_benchmark
+
+    config = load_benchmark_config(args.config, quick=args.quick)
+    config = config.select(
+        agents=args.agents, filters=args.filters, scenarios=args.scenarios, seeds=args.seeds
+    )
+    if args.workers is not None:
+        config = config.replace(workers=args.workers)
+    out = _prepare_out(args.out or Path("results") / time.strftime("%Y%m%d-%H%M%S"))
+    result = run_benchmark(config, out)
+    lines = [
+        f"benchmark: {len(result.rows)} episodes ({result.cells} cells x "
+        f"{len(config.seeds)} seeds) in {result.seconds:.1f} s, results in {out}",
+        *(f"  {line}" for line in result.headline()),
+        *(f"  wrote {path}" for path in result.paths.values()),
+    ]
+    _write(lines)
+    return 0
+
+
+# ---------------------------------------------------------------------- record
+def _env_kwarg(text: str) -> tuple[str, object]:
+    key, sep, value = text.partition("=")
+    if not sep or not key:
+        raise argparse.ArgumentTypeError(f"{text!r} is invalid: expected KEY=VALUE")
+    try:
+        return key, yaml.safe_load(value)
+    except yaml.YAMLError as exc:
+        raise argparse.ArgumentTypeError(f"{text!r}: VALUE is not YAML ({exc})") from None
+
+
+def _scale(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+    if not 0.0 < value <= 1.0:
+        raise argparse.ArgumentTypeError(f"{value} is invalid: expected a factor in (0, 1]")
+    return value
+
+
+def _add_record(sub) -> None:
+    from ncbf_gym.video import POLICIES
+
+    rec = sub.add_parser(
+        "record",
+        help="run one episode with rendering and save it as an animated GIF or an MP4",
+        description=(
+            "Make --env with render_mode='rgb_array', drive one episode with --policy and "
+            "save the frames (one per step, captioned with t, v, z, v_lead and the filter's "
+            "active constraint) to --out; .gif needs only Pillow, .mp4 an ffmpeg plugin of "
+            "imageio (imageio-ffmpeg or av)."
+        ),
+    )
+    rec.add_argument(
+        "--env",
+        default="ncbf_gym/ACCHighway-NCBF-v0",
+        help="registered env id (default %(default)s)",
+    )
+    rec.add_argument(
+        "--policy", choices=POLICIES, default="full_throttle", help="policy (default %(default)s)"
+    )
+    rec.add_argument(
+        "--out", type=Path, default=Path("results/record/episode.gif"), help="output .gif or .mp4"
+    )
+    rec.add_argument("--seed", type=int, default=0, help="seed of the reset and the policy")
+    rec.add_argument(
+        "--set",
+        dest="env_kwargs",
+        type=_env_kwarg,
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="gym.make keyword argument, VALUE in YAML (repeatable), e.g. lead=stop_and_go",
+    )
+    rec.add_argument(
+        "--steps",
+        type=_positive_int,
+        default=None,
+        help="stop after N steps (default: episode end)",
+    )
+    rec.add_argument(
+        "--every", type=_positive_int, default=1, help="keep every N-th frame (default 1)"
+    )
+    rec.add_argument("--scale", type=_scale, default=1.0, help="resize factor in (0, 1]")
+    rec.add_argument("--no-captions", action="store_true", help="no text on the frames")
+
+
+def _cmd_record(args: argparse.Namespace) -> int:
+    import gymnasium as gym
+
+    from ncbf_gym.video import check_video_path, record_episode, save_video
+
+    check_video_path(args.out)  # before the episode: an MP4 without ffmpeg fails at once
+    kwargs = dict(args.env_kwargs)
+    try:
+        env = gym.make(args.env, render_mode="rgb_array", **kwargs)
+    except gym.error.Error as exc:
+        raise ConfigError(f"--env {args.env!r} is invalid: {exc}") from exc
+    try:
+        episode = record_episode(
+            env, args.policy, args.seed, max_steps=args.steps, captions=not args.no_captions
+        )
+    finally:
+        env.close()
+    path = save_video(episode.frames, args.out, episode.fps, every=args.every, scale=args.scale)
+    s = episode.summary()
+    end = "collision" if s["terminated"] else "time limit" if s["truncated"] else "--steps"
+    _write(
+        [
+            f"record: {args.env}, policy {args.policy}, seed {args.seed}: {s['steps']} steps "
+            f"(ended by {end}), return {s['total_reward']:.1f}",
+            f"  min gap {s['min_gap']:.2f} m, {s['violations']} steps below a0, "
+            f"{s['interventions']} interventions, {s['infeasible']} infeasible steps",
+            f"  wrote {path} ({path.stat().st_size / 1e6:.2f} MB, {s['frames']} frames)",
+        ]
+    )
+    return 0
+
+
+_COMMANDS = {
+    "reproduce": _cmd_reproduce,
+    "feasibility": _cmd_feasibility,
+    "train": _cmd_train,
+    "benchmark": _cmd_benchmark,
+}
+_COMMANDS["record"] = _cmd_record
+
+
+# ---------------------------------------------------------------------- bench
+def _add_bench(sub) -> None:
+    bench = sub.add_parser(
+        "bench",
+        help="speed of the filter backends, the environments and PPO, with the goal ratios",
+        description=(
+            "Measure per-call latency and error of every filter backend, env-steps/s of the "
+            "scalar, SyncVectorEnv and ACCVectorEnv environments with and without the "
+            "filter, and PPO env-steps/s with and without it; write bench.json and bench.md."
+        ),
+    )
+    bench.add_argument("--quick", action="store_true", help="a reduced run (under a minute)")
+    bench.add_argument("--out", type=Path, default=Path("results/bench"), help="output directory")
+    bench.add_argument(
+        "--backends",
+        nargs="+",
+        metavar="NAME",
+        default=None,
+        help="filter backends to measure (default: every installed one)",
+    )
+    bench.add_argument("--no-ppo", action="store_true", help="skip the PPO measurement")
+
+
+def _cmd_bench(args: argparse.Namespace) -> int:
+    import dataclasses
+
+    from ncbf_gym.bench import BenchConfig, run_bench, write_bench
+
+    out = _prepare_out(args.out)
+    cfg = BenchConfig.quick() if args.quick else BenchConfig()
+    if args.no_ppo:
+        cfg = dataclasses.replace(cfg, ppo_timesteps=0)
+    result = run_bench(cfg, backends=args.backends)
+    paths = write_bench(result, out)
+    lines = [f"bench: {result['seconds']:.0f} s, results in {out}"]
+    for name, goal in result["goals"].items():
+        value = result["ratios"][name]
+        shown = "not measured" if value is None else f"{value:.3g}"
+        lines.append(
+            f"  {goal['meaning']}: {shown} ({goal['op']} {goal['bound']:g}: {goal['verdict']})"
+        )
+    lines += [f"  wrote {path}" for path in paths.values()]
+    _write(lines)
+    return 0
+
+
+_COMMANDS["bench"] = _cmd_bench
 
 
 def main(argv: Sequence[str] | None = None) -> int:

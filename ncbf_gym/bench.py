@@ -1,0 +1,480 @@
+"""``ncbf-gym bench``: the speed of the filter backends, the environments and PPO.
+
+Every figure is a median over repeats with the min-max range, and every ratio of the
+speed goals is computed from figures of the same run (the machine may be shared and
+noisy; only ratios inside one run are compared). Written as ``bench.json`` and
+``bench.md``.
+
+Measured:
+
+* per-call latency of every filter backend (``analytic``, ``proxsuite`` and each installed
+  qpsolvers solver), as a whole ``SafetyFilter.certify`` call on one state and as the
+  solver alone on the same QP, with its largest error against the exact solution and
+  its failure count;
+* env-steps/s of the scalar ``ACCEnv``, of ``SafetyFilterWrapper(ACCEnv)`` per backend, of
+  Gymnasium's ``SyncVectorEnv`` (unfiltered and filtered) and of ``ACCVectorEnv`` with and
+  without ``VectorSafetyFilterWrapper`` at N in {1, 64, 1024, 16384};
+* env-steps/s of stable-baselines3 PPO (``MlpPolicy``, CPU) on ``ACC-v0`` and on
+  ``ACC-NCBF-v0`` (skipped, and said so, without the ``rl`` extra).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import json
+import logging
+import os
+import platform
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ncbf_gym.errors import ConfigError
+
+__all__ = ["BenchConfig", "run_bench", "write_bench", "GOALS"]
+
+logger = logging.getLogger(__name__)
+
+GOALS = {
+    "scalar_filter_overhead": ("<=", 1.3, "scalar env + analytic filter / scalar env step"),
+    "analytic_vs_proxqp": (">=", 10.0, "qpsolvers proxqp per call / analytic per call"),
+    "analytic_rel_error_vs_daqp": ("<=", 1e-9, "max |u - u_daqp| / max(1 N, |u_daqp|)"),
+    "vector_vs_sync": (">=", 100.0, "ACCVectorEnv + filter (N=16384) / SyncVectorEnv filtered"),
+    "vector_filter_overhead": ("<=", 1.5, "ACCVectorEnv + filter / ACCVectorEnv (N=16384)"),
+    "ppo_filter_ratio": (">=", 0.95, "PPO env-steps/s with the filter / without"),
+}
+"""The speed goals (issue 6): ``(comparison, bound, meaning)`` by ratio name."""
+
+
+@dataclasses.dataclass(frozen=True)
+class BenchConfig:
+    """How much work each measurement does.
+
+    Attributes:
+        repeats: Repeats of every measurement (median and min-max over them).
+        states: States per backend for the latency and error figures.
+        env_steps: Steps of each scalar-env measurement.
+        vector_sizes: ``num_envs`` of the ``ACCVectorEnv`` measurements.
+        vector_env_steps: Env-steps (summed over environments) per vector measurement.
+        sync_envs: ``num_envs`` of the ``SyncVectorEnv`` measurements.
+        ppo_timesteps: Timesteps of each PPO measurement (0: no PPO).
+    """
+
+    repeats: int = 5
+    states: int = 400
+    env_steps: int = 3000
+    vector_sizes: tuple[int, ...] = (1, 64, 1024, 16384)
+    vector_env_steps: int = 400_000
+    sync_envs: int = 64
+    ppo_timesteps: int = 4096
+
+    @classmethod
+    def quick(cls) -> BenchConfig:
+        """A reduced run (well under a minute on 2 cores)."""
+        return cls(
+            repeats=3,
+            states=100,
+            env_steps=600,
+            vector_env_steps=70_000,
+            sync_envs=16,
+            ppo_timesteps=1024,
+        )
+
+    def __post_init__(self) -> None:
+        for name in ("repeats", "states", "env_steps", "vector_env_steps", "sync_envs"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+                raise ConfigError(f"BenchConfig.{name}={value!r} is invalid: expected an int >= 1")
+        if not self.vector_sizes or any(int(n) < 1 for n in self.vector_sizes):
+            raise ConfigError(
+                f"BenchConfig.vector_sizes={self.vector_sizes!r} is invalid: expected ints >= 1"
+            )
+        if self.ppo_timesteps < 0:
+            raise ConfigError(f"BenchConfig.ppo_timesteps={self.ppo_timesteps!r} must be >= 0")
+
+
+# ---------------------------------------------------------------------- timing
+def _stats(samples: list[float]) -> dict[str, float]:
+    arr = np.asarray(samples, dtype=np.float64)
+    return {"median": float(np.median(arr)), "min": float(arr.min()), "max": float(arr.max())}
+
+
+def _repeat(fn: Callable[[], float], repeats: int) -> dict[str, float]:
+    """``fn`` returns one sample; the median and range over ``repeats`` samples."""
+    return _stats([fn() for _ in range(repeats)])
+
+
+def _rate_of(seconds_per_unit: dict[str, float]) -> dict[str, float]:
+    """Units per second of a seconds-per-unit figure (min and max swap)."""
+    return {
+        "median": 1.0 / seconds_per_unit["median"],
+        "min": 1.0 / seconds_per_unit["max"],
+        "max": 1.0 / seconds_per_unit["min"],
+    }
+
+
+def _states(n: int, seed: int = 0) -> np.ndarray:
+    from ncbf_gym.params import ACCParams
+
+    p = ACCParams()
+    rng = np.random.default_rng(seed)
+    return np.stack(
+        [
+            rng.uniform(0.0, 40.0, n),  # v [m/s]
+            rng.uniform(0.0, 150.0, n),  # z [m]
+            rng.uniform(0.0, 30.0, n),  # v_lead [m/s]
+            rng.uniform(p.u_min, p.u_max, n),  # u_ref [N]
+        ],
+        axis=1,
+    )
+
+
+# ---------------------------------------------------------------------- backends
+def bench_backends(cfg: BenchConfig) -> dict[str, dict[str, Any]]:
+    """Latency, error and failures of every backend on the same states (NCBF + guard)."""
+    from ncbf_gym import barriers
+    from ncbf_gym.filter import SafetyFilter
+    from ncbf_gym.qp import assemble, backend_names, timed_solve
+
+    states = [tuple(map(float, row)) for row in _states(cfg.states)]
+    exact_filter = SafetyFilter(clf=True)
+    exact = np.array([exact_filter.certify(*s).u for s in states])
+    out: dict[str, dict[str, Any]] = {}
+    for name in backend_names():
+        flt = SafetyFilter(clf=True, solver=name)
+        # A whole certify call per state, as a wrapper makes it.
+        results = [flt.certify(*s) for s in states]
+        u = np.array([r.u for r in results])
+
+        def call(flt=flt) -> float:
+            t0 = time.perf_counter()
+            for s in states:
+                flt.certify(*s)
+            return (time.perf_counter() - t0) / len(states)
+
+        # The solver alone on the same QP (the analytic one: its scalar closed form).
+        if flt.backend is None:
+            solve = flt._scalar_solve
+
+            def solver_only(solve=solve) -> float:
+                t0 = time.perf_counter()
+                for s in states:
+                    solve(*s)
+                return (time.perf_counter() - t0) / len(states)
+        else:
+            problems = []
+            for v, z, vl, u_ref in states:
+                one = [np.array([x]) for x in (v, z, vl)]
+                rows = [("barrier", flt.barrier_lie(*one), flt.barrier_gain())]
+                rows.append(("guard", barriers.braking_guard(*one, flt.params), flt.guard_gain))
+                qp = assemble(
+                    one[0], np.array([u_ref]), rows, barriers.clf(one[0], flt.params), flt.params
+                )
+                problems.append(qp.matrices(0))
+
+            def solver_only(backend=flt.backend, problems=problems) -> float:
+                total = 0.0
+                for P, q, G, h in problems:
+                    total += timed_solve(backend, P, q, G, h)[2]
+                return total / len(problems)
+
+        err = np.abs(u - exact)
+        failed = sum(str(r.status).startswith("failed") for r in results)
+        out[name] = {
+            "certify_s": _repeat(call, cfg.repeats),
+            "solver_s": _repeat(solver_only, cfg.repeats),
+            "max_abs_error_N": float(err.max()),
+            "max_rel_error": float(np.max(err / np.maximum(1.0, np.abs(exact)))),
+            "failures": int(failed),
+            "infeasible": int(sum(not r.feasible for r in results)),
+            "states": len(states),
+        }
+        logger.info("backend %s: %.1f us per certify", name, 1e6 * out[name]["certify_s"]["median"])
+    return out
+
+
+# ---------------------------------------------------------------------- environments
+def _drive_scalar(env: Any, steps: int, seed: int = 0) -> float:
+    """Seconds per step of ``env`` over ``steps`` random actions (resets excluded)."""
+    actions = np.random.default_rng(seed).uniform(-1.0, 1.0, (steps, 1)).astype(np.float32)
+    env.reset(seed=seed)
+    elapsed = 0.0
+    t0 = time.perf_counter()
+    for a in actions:
+        _, _, term, trunc, _ = env.step(a)
+        if term or trunc:
+            elapsed += time.perf_counter() - t0
+            env.reset()
+            t0 = time.perf_counter()
+    return (elapsed + time.perf_counter() - t0) / steps
+
+
+def _drive_vector(venv: Any, env_steps: int, seed: int = 0) -> float:
+    """Seconds per env-step of a vector env (``num_envs`` env-steps per call)."""
+    n = venv.num_envs
+    calls = max(3, env_steps // n)
+    actions = np.random.default_rng(seed).uniform(-1.0, 1.0, (8, n, 1)).astype(np.float32)
+    venv.reset(seed=seed)
+    t0 = time.perf_counter()
+    for k in range(calls):
+        venv.step(actions[k % 8])
+    return (time.perf_counter() - t0) / (calls * n)
+
+
+def bench_envs(cfg: BenchConfig, backends: list[str]) -> dict[str, dict[str, Any]]:
+    """Seconds per env-step of the scalar, sync-vector and batched environments."""
+    import gymnasium as gym
+
+    from ncbf_gym.envs.acc import ACCEnv
+    from ncbf_gym.envs.vector import ACCVectorEnv
+    from ncbf_gym.registration import ACC_ID, ACC_NCBF_ID
+    from ncbf_gym.wrappers import SafetyFilterWrapper, VectorSafetyFilterWrapper
+
+    out: dict[str, dict[str, Any]] = {}
+
+    def add(key: str, make: Callable[[], Any], drive: Callable[[Any], float], **extra) -> None:
+        env = make()
+        out[key] = {"step_s": _repeat(lambda: drive(env), cfg.repeats), **extra}
+        out[key]["env_steps_per_s"] = _rate_of(out[key]["step_s"])
+        logger.info("%s: %.3g env-steps/s", key, out[key]["env_steps_per_s"]["median"])
+        env.close()
+
+    add("scalar", ACCEnv, lambda e: _drive_scalar(e, cfg.env_steps), n=1)
+    for name in backends:
+        steps = cfg.env_steps if name == "analytic" else max(100, cfg.env_steps // 10)
+        add(
+            f"scalar+filter[{name}]",
+            lambda name=name: SafetyFilterWrapper(ACCEnv(), solver=name),
+            lambda e, steps=steps: _drive_scalar(e, steps),
+            n=1,
+        )
+    m = cfg.sync_envs
+    sync_steps = max(2 * m, cfg.env_steps * 4)
+    add(
+        "sync",
+        lambda: gym.make_vec(ACC_ID, num_envs=m, vectorization_mode="sync"),
+        lambda e: _drive_vector(e, sync_steps),
+        n=m,
+    )
+    add(
+        "sync+filter",
+        lambda: gym.make_vec(ACC_NCBF_ID, num_envs=m, vectorization_mode="sync"),
+        lambda e: _drive_vector(e, sync_steps),
+        n=m,
+    )
+    for n in cfg.vector_sizes:
+        steps = max(cfg.vector_env_steps, 3 * n)
+        drive = functools.partial(_drive_vector, env_steps=steps)
+        add(f"vector[{n}]", lambda n=n: ACCVectorEnv(n), drive, n=n)
+        add(
+            f"vector+filter[{n}]",
+            lambda n=n: VectorSafetyFilterWrapper(ACCVectorEnv(n)),
+            drive,
+            n=n,
+        )
+    return out
+
+
+def bench_ppo(cfg: BenchConfig) -> dict[str, Any]:
+    """Env-steps/s of SB3 PPO (defaults, one env) with and without the filter."""
+    if cfg.ppo_timesteps == 0:
+        return {"skipped": "ppo_timesteps = 0"}
+    try:
+        import torch
+        from stable_baselines3 import PPO
+    except ImportError as exc:
+        return {
+            "skipped": f"stable-baselines3 is not installed ({exc}); pip install 'ncbf-gym[rl]'"
+        }
+    import gymnasium as gym
+
+    from ncbf_gym.registration import ACC_ID, ACC_NCBF_ID
+
+    torch.set_num_threads(1)
+    out: dict[str, Any] = {"timesteps": cfg.ppo_timesteps, "threads": 1}
+    n_steps = min(2048, cfg.ppo_timesteps)
+    for key, env_id in (("ppo", ACC_ID), ("ppo+filter", ACC_NCBF_ID)):
+
+        def run(env_id=env_id) -> float:
+            model = PPO(
+                "MlpPolicy",
+                gym.make(env_id),
+                n_steps=n_steps,
+                batch_size=64,
+                seed=0,
+                device="cpu",
+                verbose=0,
+            )
+            t0 = time.perf_counter()
+            model.learn(total_timesteps=cfg.ppo_timesteps)
+            return (time.perf_counter() - t0) / cfg.ppo_timesteps
+
+        out[key] = {"step_s": _repeat(run, max(1, min(cfg.repeats, 3)))}
+        out[key]["env_steps_per_s"] = _rate_of(out[key]["step_s"])
+        logger.info("%s: %.0f env-steps/s", key, out[key]["env_steps_per_s"]["median"])
+    return out
+
+
+# ---------------------------------------------------------------------- the run
+def _ratios(backends: dict, envs: dict, ppo: dict) -> dict[str, float | None]:
+    def med(entry: dict, key: str = "step_s") -> float:
+        return entry[key]["median"]
+
+    big = max(int(k[len("vector[") : -1]) for k in envs if k.startswith("vector["))
+    ratios: dict[str, float | None] = {
+        "scalar_filter_overhead": med(envs["scalar+filter[analytic]"]) / med(envs["scalar"]),
+        "analytic_vs_proxqp": None,
+        "analytic_rel_error_vs_daqp": None,
+        "vector_vs_sync": med(envs["sync+filter"]) / med(envs[f"vector+filter[{big}]"]),
+        "vector_filter_overhead": med(envs[f"vector+filter[{big}]"]) / med(envs[f"vector[{big}]"]),
+        "ppo_filter_ratio": None,
+    }
+    if "proxqp" in backends:
+        ratios["analytic_vs_proxqp"] = med(backends["proxqp"], "solver_s") / med(
+            backends["analytic"], "solver_s"
+        )
+    if "daqp" in backends:
+        ratios["analytic_rel_error_vs_daqp"] = backends["daqp"]["max_rel_error"]
+    if "ppo" in ppo:
+        ratios["ppo_filter_ratio"] = med(ppo["ppo"]) / med(ppo["ppo+filter"])
+    return ratios
+
+
+def _verdicts(ratios: dict[str, float | None]) -> dict[str, str]:
+    verdicts = {}
+    for name, (op, bound, _) in GOALS.items():
+        value = ratios.get(name)
+        if value is None:
+            verdicts[name] = "not measured"
+        else:
+            ok = value <= bound if op == "<=" else value >= bound
+            verdicts[name] = "met" if ok else "missed"
+    return verdicts
+
+
+def machine() -> dict[str, Any]:
+    """What the run ran on."""
+    import numpy
+
+    return {
+        "platform": platform.platform(),
+        "processor": platform.processor() or platform.machine(),
+        "cpus": os.cpu_count(),
+        "python": platform.python_version(),
+        "numpy": numpy.__version__,
+    }
+
+
+def run_bench(cfg: BenchConfig | None = None, backends: list[str] | None = None) -> dict:
+    """Run every measurement; the result as one JSON-ready dict.
+
+    Args:
+        cfg: The work per measurement (default :class:`BenchConfig`).
+        backends: Filter backends of the latency and scalar-env figures (default: every
+            installed one).
+    """
+    from ncbf_gym.qp import backend_names
+
+    cfg = cfg or BenchConfig()
+    names = backend_names()
+    if backends is not None:
+        unknown = sorted(set(backends) - set(names))
+        if unknown:
+            raise ConfigError(f"unknown backend(s) {unknown}; installed ones are {names}")
+        names = ["analytic", *(b for b in backends if b != "analytic")]
+    t0 = time.perf_counter()
+    backend_figures = (
+        bench_backends(cfg)
+        if backends is None
+        else {k: v for k, v in bench_backends(cfg).items() if k in names}
+    )
+    env_figures = bench_envs(cfg, names)
+    ppo_figures = bench_ppo(cfg)
+    ratios = _ratios(backend_figures, env_figures, ppo_figures)
+    return {
+        "machine": machine(),
+        "config": dataclasses.asdict(cfg),
+        "seconds": time.perf_counter() - t0,
+        "backends": backend_figures,
+        "envs": env_figures,
+        "ppo": ppo_figures,
+        "ratios": ratios,
+        "goals": {
+            name: {"op": op, "bound": bound, "meaning": meaning, "verdict": verdict}
+            for (name, (op, bound, meaning)), verdict in zip(
+                GOALS.items(), _verdicts(ratios).values(), strict=True
+            )
+        },
+    }
+
+
+# ---------------------------------------------------------------------- report
+def _us(fig: dict[str, float]) -> str:
+    return f"{1e6 * fig['median']:.3g} ({1e6 * fig['min']:.3g}-{1e6 * fig['max']:.3g})"
+
+
+def _rate(fig: dict[str, float]) -> str:
+    return f"{fig['median']:,.0f} ({fig['min']:,.0f}-{fig['max']:,.0f})"
+
+
+def markdown(result: dict) -> str:
+    """The Markdown report of a :func:`run_bench` result."""
+    m = result["machine"]
+    cfg = result["config"]
+    lines = [
+        "# ncbf-gym bench",
+        "",
+        f"Machine: {m['platform']}, {m['cpus']} CPUs, Python {m['python']}, numpy {m['numpy']}. "
+        f"Medians (min-max) over {cfg['repeats']} repeats; run took {result['seconds']:.0f} s.",
+        "",
+        "## Filter backends (NCBF + braking guard + CLF, one state per call)",
+        "",
+        f"{result['backends'][next(iter(result['backends']))]['states']} random states "
+        "(some infeasible); error against the exact analytic solution.",
+        "",
+        "| backend | certify call [us] | solver alone [us] | max error [N] | failures |",
+        "|---|---|---|---|---|",
+    ]
+    for name, b in result["backends"].items():
+        lines.append(
+            f"| {name} | {_us(b['certify_s'])} | {_us(b['solver_s'])} | "
+            f"{b['max_abs_error_N']:.2g} | {b['failures']} |"
+        )
+    lines += [
+        "",
+        "## Environments",
+        "",
+        "| environment | num_envs | env-steps/s | us per env-step |",
+        "|---|---|---|---|",
+    ]
+    for key, e in result["envs"].items():
+        lines.append(f"| {key} | {e['n']} | {_rate(e['env_steps_per_s'])} | {_us(e['step_s'])} |")
+    ppo = result["ppo"]
+    lines += ["", "## PPO (stable-baselines3, MlpPolicy, CPU, one env, 1 torch thread)", ""]
+    if "skipped" in ppo:
+        lines.append(f"Skipped: {ppo['skipped']}")
+    else:
+        lines += ["| run | env-steps/s |", "|---|---|"]
+        for key in ("ppo", "ppo+filter"):
+            lines.append(f"| {key} | {_rate(ppo[key]['env_steps_per_s'])} |")
+    lines += ["", "## Goals (ratios inside this run)", "", "| goal | ratio | bound | verdict |"]
+    lines.append("|---|---|---|---|")
+    for name, g in result["goals"].items():
+        value = result["ratios"][name]
+        shown = "-" if value is None else f"{value:.3g}"
+        lines.append(f"| {g['meaning']} | {shown} | {g['op']} {g['bound']:g} | {g['verdict']} |")
+    return "\n".join(lines) + "\n"
+
+
+def write_bench(result: dict, out: Path) -> dict[str, Path]:
+    """Write ``bench.json`` and ``bench.md`` into ``out``."""
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    paths = {"json": out / "bench.json", "markdown": out / "bench.md"}
+    paths["json"].write_text(json.dumps(result, indent=2) + "\n")
+    paths["markdown"].write_text(markdown(result))
+    return paths
