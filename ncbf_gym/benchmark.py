@@ -10,8 +10,17 @@ nothing else, so running the cells in another process, in another order or on an
 machine (a Ray task) gives the same CSV row for row. Wall times (the filter's solve time,
 the episode's wall time) are not deterministic and go to ``timing.csv`` instead.
 
-:func:`run_benchmark` runs the grid (sequentially or in ``workers`` local processes, rows
-always in grid order) and writes into the output directory:
+:func:`run_benchmark` runs the grid on a backend, rows always in grid order:
+
+* ``"local"`` (the default): sequentially or in ``workers`` local processes; Ray is not
+  imported;
+* ``"ray"``: one Ray task per ``(cell, seed)`` (:mod:`ncbf_gym.distributed`, the ``ray``
+  extra), on a local Ray instance with ``workers`` CPUs or on a cluster (``address``).
+  A task that raises or whose worker dies is retried; one that fails every attempt is
+  listed under ``failures`` in ``summary.json`` / ``summary.md`` and its row is missing
+  from ``episodes.csv``, every other row is there.
+
+It writes into the output directory:
 
 * ``episodes.csv``: one row per (cell, seed), columns :data:`EPISODE_COLUMNS`
   (metrics of :mod:`ncbf_gym.metrics`);
@@ -21,7 +30,9 @@ always in grid order) and writes into the output directory:
   table of every (agent, filter): reward and cost side by side (mean ± std over seeds,
   the Safety-Gymnasium convention), collisions, worst min gap and min TTC, speed RMSE,
   jerk, interventions, infeasible and fallback steps, solve time;
-* ``summary.json``: the same numbers, machine-readable;
+* ``summary.json``: the same numbers, machine-readable, with the ``backend`` and the
+  ``failures`` (tasks that failed on every attempt: none with the local backend, which
+  stops at the first error);
 * ``traces_<scenario>.png`` (gap and speed of the first seed, one column per filter, one
   line per agent) and ``safety_performance.png`` (reward against cost per agent and
   filter);
@@ -73,6 +84,7 @@ __all__ = [
     "ScenarioSpec",
     "Cell",
     "CellResult",
+    "GridRun",
     "BenchmarkConfig",
     "BenchmarkResult",
     "load_benchmark_config",
@@ -526,21 +538,83 @@ def _init_worker() -> None:
         pass
 
 
+@dataclasses.dataclass
+class GridRun:
+    """What :func:`run_grid` returns.
+
+    Attributes:
+        results: ``(cell, seed, result)`` per task that ran, in grid order.
+        failures: Tasks that failed on every attempt (Ray backend only), as
+            :class:`ncbf_gym.distributed.TaskFailure`.
+        backend: How it ran: ``name`` and ``workers`` (local) or ``address``, ``cpus``
+            and ``max_retries`` (Ray).
+    """
+
+    results: list[tuple[Cell, int, CellResult]]
+    failures: list[Any]
+    backend: dict[str, Any]
+
+
+def _task_key(cell: Cell, seed: int) -> dict[str, Any]:
+    return {"agent": cell.agent, "filter": cell.filter, "scenario": cell.scenario, "seed": seed}
+
+
 def run_grid(
-    config: BenchmarkConfig, *, progress: bool | None = None
-) -> list[tuple[Cell, int, CellResult]]:
+    config: BenchmarkConfig,
+    *,
+    progress: bool | None = None,
+    backend: str = "local",
+    address: str | None = None,
+    max_retries: int | None = None,
+) -> GridRun:
     """Run every ``(cell, seed)`` of ``config``; results in grid order.
 
     Args:
         config: The grid.
         progress: Show a tqdm bar (``None``: only on a TTY).
+        backend: ``"local"`` (``config.workers`` processes) or ``"ray"`` (one Ray task per
+            ``(cell, seed)``; needs the ``ray`` extra).
+        address: Ray only: ``None`` starts a local Ray instance with ``config.workers``
+            CPUs; ``"auto"``, ``"HOST:PORT"`` or ``"ray://HOST:PORT"`` joins a cluster.
+        max_retries: Ray only: retries of a failed task (default
+            :data:`ncbf_gym.distributed.DEFAULT_MAX_RETRIES`).
 
     Returns:
-        ``(cell, seed, result)`` per task, in :meth:`BenchmarkConfig.tasks` order.
+        A :class:`GridRun`.
+
+    Raises:
+        ConfigError: An unknown backend, an address without ``backend="ray"``, or Ray
+            asked for but not installed (the message says what to install).
     """
+    from ncbf_gym.distributed import DEFAULT_MAX_RETRIES, check_backend
+
+    check_backend(backend, address)
+    tasks = config.tasks()
+    if backend == "ray":
+        from ncbf_gym.distributed import run_tasks
+
+        retries = DEFAULT_MAX_RETRIES if max_retries is None else max_retries
+        run = run_tasks(
+            _run_task,
+            [(task,) for task in tasks],
+            keys=[_task_key(cell, seed) for cell, seed in tasks],
+            address=address,
+            num_cpus=config.workers,
+            max_retries=retries,
+            progress=progress,
+            desc="benchmark",
+            unit="episode",
+        )
+        results = [
+            (cell, seed, res)
+            for (cell, seed), res in zip(tasks, run.results, strict=True)
+            if res is not None
+        ]
+        info = {"name": "ray", "address": run.address, "cpus": run.cpus, "max_retries": retries}
+        return GridRun(results, run.failures, info)
+
     from tqdm.auto import tqdm
 
-    tasks = config.tasks()
     needs_torch = any(c.agent_spec.name == "ppo" for c in config.cells())
     if needs_torch:
         _init_worker()
@@ -550,11 +624,11 @@ def run_grid(
         desc="benchmark",
         disable=None if progress is None else not progress,
     )
-    results: list[CellResult] = []
+    out: list[CellResult] = []
     try:
         if config.workers <= 1:
             for task in tasks:
-                results.append(_run_task(task))
+                out.append(_run_task(task))
                 bar.update(1)
         else:
             import multiprocessing
@@ -563,11 +637,12 @@ def run_grid(
             ctx = multiprocessing.get_context("spawn")
             with ProcessPoolExecutor(config.workers, mp_context=ctx) as pool:
                 for res in pool.map(_run_task, tasks, chunksize=4):
-                    results.append(res)
+                    out.append(res)
                     bar.update(1)
     finally:
         bar.close()
-    return [(cell, seed, res) for (cell, seed), res in zip(tasks, results, strict=True)]
+    results = [(cell, seed, res) for (cell, seed), res in zip(tasks, out, strict=True)]
+    return GridRun(results, [], {"name": "local", "workers": config.workers})
 
 
 # ---------------------------------------------------------------------- report
@@ -676,6 +751,14 @@ def _fmt(x: float, std: float | None = None, digits: int = 1) -> str:
     return text if std is None else f"{text} ± {std:.{digits}f}"
 
 
+def _backend_text(backend: Mapping[str, Any] | None) -> str:
+    if not backend:
+        return ""
+    if backend.get("name") == "ray":
+        return f"; Ray backend ({backend.get('cpus', 0):g} CPUs)"
+    return f"; local backend ({backend.get('workers', 1)} worker(s))"
+
+
 def summary_markdown(
     config: BenchmarkConfig, summary: Mapping[str, Any], seconds: float | None = None
 ) -> str:
@@ -687,7 +770,9 @@ def summary_markdown(
         f"{len(config.agents)} agents x {len(config.filters)} filters x "
         f"{len(config.scenarios)} lead scenarios x {n_seeds} seeds, {config.max_steps} steps "
         f"({config.max_steps * config.acc_params.dt:g} s) per episode"
-        + (f"; {seconds:.0f} s wall time." if seconds is not None else "."),
+        + (f"; {seconds:.0f} s wall time" if seconds is not None else "")
+        + _backend_text(summary.get("backend"))
+        + ".",
         "Reward: the env's return (higher is better, at most "
         f"{config.max_steps}); cost: steps with gap z < a0 = {config.acc_params.a0:g} m "
         "(Safety-Gymnasium convention). Mean ± std over seeds.",
@@ -695,6 +780,25 @@ def summary_markdown(
         "## Collisions (episodes with z <= 0, all agents)",
         "",
     ]
+    failures = summary.get("failures") or []
+    if failures:
+        failed = [
+            "## Failed tasks",
+            "",
+            f"{len(failures)} episode(s) failed on every attempt; their rows are missing from "
+            "episodes.csv and from every number below.",
+            "",
+            "| agent | filter | scenario | seed | error | attempts |",
+            "|---|---|---|---|---|---|",
+        ]
+        for f in failures:
+            k = f["key"]
+            message = f"{f['error']}: {f['message']}".replace("|", "\\|")
+            failed.append(
+                f"| {k.get('agent')} | {k.get('filter')} | {k.get('scenario')} | "
+                f"{k.get('seed')} | {message} | {f['attempts']} |"
+            )
+        lines[-2:-2] = [*failed, ""]
     scen = list(config.scenarios)
     caps = summary["scenarios"]
     head = ["filter", *[f"{s}{'' if caps[s]['within_capability'] else ' (*)'}" for s in scen]]
@@ -939,6 +1043,8 @@ class BenchmarkResult:
         paths: Name -> path of every file written.
         seconds: Wall time of the grid [s].
         cells: Number of cells.
+        failures: Tasks that failed on every attempt (Ray backend), as
+            :class:`ncbf_gym.distributed.TaskFailure`; their rows are missing.
     """
 
     config: BenchmarkConfig
@@ -947,10 +1053,17 @@ class BenchmarkResult:
     paths: dict[str, Path]
     seconds: float
     cells: int
+    failures: list[Any] = dataclasses.field(default_factory=list)
 
     def headline(self) -> list[str]:
-        """A few lines for the terminal: collisions per filter, the guard's check."""
+        """A few lines for the terminal: failed tasks, collisions per filter, the guard's check."""
         out = []
+        if self.failures:
+            out.append(
+                f"FAILED: {len(self.failures)} episode(s) failed on every attempt "
+                "(listed in summary.md / summary.json; their rows are missing):"
+            )
+            out += [f"  {f.describe()}" for f in self.failures]
         for f in self.config.filters:
             per = self.summary["collisions"][f]
             col = sum(v["collided"] for v in per.values())
@@ -976,8 +1089,19 @@ def write_report(
     *,
     seconds: float | None = None,
     plots: bool = True,
+    failures: Sequence[Any] = (),
+    backend: Mapping[str, Any] | None = None,
 ) -> tuple[list[dict[str, Any]], dict[str, Any], dict[str, Path]]:
     """Write ``episodes.csv``, ``timing.csv``, ``summary.md/json``, plots and the config.
+
+    Args:
+        config: The grid.
+        results: ``(cell, seed, result)`` per task that ran, in grid order.
+        out: Output directory (created if missing).
+        seconds: Wall time of the grid [s], for the report.
+        plots: Also write the PNG plots.
+        failures: Tasks that failed on every attempt (:class:`~ncbf_gym.distributed.TaskFailure`).
+        backend: How the grid ran (:attr:`GridRun.backend`).
 
     Returns:
         ``(rows, summary, paths)``.
@@ -988,6 +1112,8 @@ def write_report(
     timings = [t for _, _, r in results for t in r.timings]
     summary = summarize(config, rows, timings)
     summary["seconds"] = seconds
+    summary["backend"] = dict(backend) if backend is not None else None
+    summary["failures"] = [f.to_dict() for f in failures]
     summary["ncbf_gym_version"] = __version__
     paths = {
         "episodes": write_csv(out / "episodes.csv", EPISODE_COLUMNS, rows),
@@ -1017,6 +1143,9 @@ def run_benchmark(
     *,
     progress: bool | None = None,
     plots: bool = True,
+    backend: str = "local",
+    address: str | None = None,
+    max_retries: int | None = None,
 ) -> BenchmarkResult:
     """Run the grid of ``config`` and write the report into ``out``.
 
@@ -1025,20 +1154,39 @@ def run_benchmark(
         out: Output directory (created if missing).
         progress: Show a tqdm bar over the episodes (``None``: only on a TTY).
         plots: Also write the PNG plots.
+        backend: ``"local"`` or ``"ray"`` (see :func:`run_grid`).
+        address: Ray cluster address (``None``: a local Ray instance).
+        max_retries: Ray only: retries of a failed task.
+
+    Raises:
+        ConfigError: A bad backend or address, or Ray asked for but not installed.
     """
     n_tasks = len(config.tasks())
     logger.info(
-        "benchmark: %d cells x %d seeds = %d episodes, %d worker(s)",
+        "benchmark: %d cells x %d seeds = %d episodes, backend %s%s",
         len(config.cells()),
         len(config.seeds),
         n_tasks,
-        config.workers,
+        backend,
+        f" ({config.workers} worker(s))" if address is None else f" at {address}",
     )
     t0 = time.perf_counter()
-    results = run_grid(config, progress=progress)
+    run = run_grid(
+        config, progress=progress, backend=backend, address=address, max_retries=max_retries
+    )
     seconds = time.perf_counter() - t0
-    rows, summary, paths = write_report(config, results, out, seconds=seconds, plots=plots)
-    return BenchmarkResult(config, rows, summary, paths, seconds, len(config.cells()))
+    rows, summary, paths = write_report(
+        config,
+        run.results,
+        out,
+        seconds=seconds,
+        plots=plots,
+        failures=run.failures,
+        backend=run.backend,
+    )
+    return BenchmarkResult(
+        config, rows, summary, paths, seconds, len(config.cells()), list(run.failures)
+    )
 
 
 def default_workers() -> int:

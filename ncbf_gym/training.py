@@ -16,6 +16,15 @@ A run writes into its output directory:
   rollout, from :class:`SafetyCallback`: ``safety/intervention_rate``,
   ``safety/infeasible_rate``, ``safety/fallback_rate``, ``safety/collisions``,
   ``safety/cost`` (violating steps), ``safety/cost_rate`` and ``safety/episodes``.
+
+:func:`train_seeds` trains one run per seed (``ncbf-gym train --seeds N``), in this
+process one after the other (``backend="local"``) or as one Ray task per seed
+(``backend="ray"``, :mod:`ncbf_gym.distributed`): a Ray task trains in a temporary
+directory on its worker and sends the files back, and this process writes them, so both
+backends write the same files: each seed's run in ``seed_<seed>/`` (with a single seed,
+in the output directory itself) and ``seeds_summary.json`` beside them (every seed's
+totals and evaluation, mean and std over seeds, the backend, and the seeds that failed
+on every attempt).
 """
 
 from __future__ import annotations
@@ -25,6 +34,7 @@ import dataclasses
 import json
 import logging
 import math
+import os
 import time
 from collections.abc import Mapping, Sequence
 from pathlib import Path
@@ -64,6 +74,10 @@ __all__ = [
     "ProgressCallback",
     "evaluate",
     "train",
+    "TrainResult",
+    "SeedsResult",
+    "seed_dirs",
+    "train_seeds",
 ]
 
 logger = logging.getLogger(__name__)
@@ -537,3 +551,229 @@ def train(config: PPOConfig, out: str | Path, *, progress: bool | None = None) -
     for name, path in paths.items():
         logger.info("wrote %s: %s", name, path)
     return TrainResult(config=config, summary=summary, paths=paths)
+
+
+# ---------------------------------------------------------------------- several seeds
+@dataclasses.dataclass(frozen=True)
+class SeedsResult:
+    """What :func:`train_seeds` produced.
+
+    Attributes:
+        config: The resolved config (its ``seed`` is the first seed).
+        seeds: The seeds asked for.
+        runs: Seed -> :class:`TrainResult` of every seed that trained.
+        failures: Seeds that failed on every attempt (Ray backend), as
+            :class:`ncbf_gym.distributed.TaskFailure` (key ``seed``).
+        summary: The contents of ``seeds_summary.json``.
+        paths: ``seeds_summary`` -> path, and ``seed_<seed>`` -> directory of each run.
+        seconds: Wall time of all the runs [s].
+    """
+
+    config: PPOConfig
+    seeds: tuple[int, ...]
+    runs: dict[int, TrainResult]
+    failures: list[Any]
+    summary: dict[str, Any]
+    paths: dict[str, Path]
+    seconds: float
+
+
+def seed_dirs(out: str | Path, seeds: Sequence[int]) -> dict[int, Path]:
+    """Where each seed's run goes: ``out`` for a single seed, else ``out/seed_<seed>``."""
+    out = Path(out)
+    if len(seeds) == 1:
+        return {seeds[0]: out}
+    return {s: out / f"seed_{s}" for s in seeds}
+
+
+def _train_task(config: PPOConfig) -> dict[str, Any]:
+    """A Ray task: train in a temporary directory and return its files and summary."""
+    import tempfile
+
+    with tempfile.TemporaryDirectory(prefix="ncbf_gym_train_") as tmp:
+        result = train(config, tmp, progress=False)
+        root = Path(tmp)
+        files = {
+            p.relative_to(root).as_posix(): p.read_bytes()
+            for p in sorted(root.rglob("*"))
+            if p.is_file()
+        }
+        paths = {k: p.relative_to(root).as_posix() for k, p in result.paths.items()}
+    return {"files": files, "summary": result.summary, "paths": paths}
+
+
+def _seeds(config: PPOConfig, seeds: int | Sequence[int]) -> tuple[int, ...]:
+    if isinstance(seeds, int) and not isinstance(seeds, bool):
+        n = check_int("seeds", seeds, 1, 1000)
+        return tuple(config.seed + i for i in range(n))
+    if isinstance(seeds, str) or not isinstance(seeds, Sequence) or not seeds:
+        raise ConfigError(f"seeds={seeds!r} is invalid: expected a count or a list of seeds")
+    out = tuple(check_int("seeds[]", x, 0) for x in seeds)
+    if len(set(out)) != len(out):
+        raise ConfigError(f"seeds={list(seeds)!r} is invalid: seeds must be distinct")
+    return out
+
+
+def _mean_std(values: Sequence[float]) -> dict[str, float]:
+    a = np.asarray(values, dtype=np.float64)
+    return {"mean": float(np.mean(a)), "std": float(np.std(a))} if a.size else {}
+
+
+def _seeds_summary(
+    config: PPOConfig,
+    seeds: Sequence[int],
+    runs: Mapping[int, TrainResult],
+    failures: Sequence[Any],
+    out: Path,
+    backend: Mapping[str, Any],
+    seconds: float,
+) -> dict[str, Any]:
+    per_seed = []
+    for s in seeds:
+        if s not in runs:
+            continue
+        r = runs[s]
+        sm = r.summary
+        per_seed.append(
+            {
+                "seed": s,
+                "dir": Path(os.path.relpath(r.paths["model"].parent, out)).as_posix(),
+                **{
+                    k: sm[k]
+                    for k in (
+                        "timesteps",
+                        "episodes",
+                        "collisions",
+                        "violations",
+                        "interventions",
+                        "intervention_rate",
+                        "wall_time_s",
+                    )
+                },
+                "evaluation": {
+                    lead: {k: e[k] for k in ("mean_reward", "collisions", "violations")}
+                    for lead, e in sm["final_evaluation"]["leads"].items()
+                },
+            }
+        )
+    over: dict[str, Any] = {
+        "collisions": _mean_std([r["collisions"] for r in per_seed]),
+        "violations": _mean_std([r["violations"] for r in per_seed]),
+        "evaluation": {
+            lead: {
+                "mean_reward": _mean_std([r["evaluation"][lead]["mean_reward"] for r in per_seed]),
+                "collisions": _mean_std([r["evaluation"][lead]["collisions"] for r in per_seed]),
+            }
+            for lead in config.eval_leads
+            if config.eval_episodes > 0 and per_seed
+        },
+    }
+    return {
+        "env_id": config.env_id,
+        "filter": config.filter,
+        "n_timesteps": config.n_timesteps,
+        "seeds": list(seeds),
+        "trained": [r["seed"] for r in per_seed],
+        "failures": [f.to_dict() for f in failures],
+        "backend": dict(backend),
+        "wall_time_s": round(seconds, 2),
+        "runs": per_seed,
+        "over_seeds": over,
+        "ncbf_gym_version": __version__,
+    }
+
+
+def train_seeds(
+    config: PPOConfig,
+    out: str | Path,
+    seeds: int | Sequence[int],
+    *,
+    backend: str = "local",
+    address: str | None = None,
+    max_retries: int | None = None,
+    progress: bool | None = None,
+) -> SeedsResult:
+    """Train one run of ``config`` per seed and write every run and ``seeds_summary.json``.
+
+    Args:
+        config: A validated :class:`PPOConfig`.
+        out: Output directory (created if missing); the runs go where :func:`seed_dirs`
+            says.
+        seeds: A count ``N`` (seeds ``config.seed .. config.seed + N - 1``) or the seeds.
+        backend: ``"local"`` (one after the other in this process) or ``"ray"`` (one Ray
+            task per seed; needs the ``ray`` extra).
+        address: Ray only: ``None`` starts a local Ray instance with every CPU of this
+            machine; ``"auto"``, ``"HOST:PORT"`` or ``"ray://HOST:PORT"`` joins a cluster.
+        max_retries: Ray only: retries of a failed seed (default
+            :data:`ncbf_gym.distributed.DEFAULT_MAX_RETRIES`).
+        progress: Show a tqdm bar (``None``: only on a TTY).
+
+    Returns:
+        A :class:`SeedsResult`.
+
+    Raises:
+        ConfigError: Bad seeds, an unknown backend, an address without ``backend="ray"``,
+            or Ray asked for but not installed.
+    """
+    from ncbf_gym.distributed import DEFAULT_MAX_RETRIES, check_backend
+
+    check_backend(backend, address)
+    seed_list = _seeds(config, seeds)
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    dirs = seed_dirs(out, seed_list)
+    configs = {s: config.replace(seed=s) for s in seed_list}
+    runs: dict[int, TrainResult] = {}
+    failures: list[Any] = []
+    logger.info("training %d seed(s) %s, backend %s", len(seed_list), list(seed_list), backend)
+    t0 = time.perf_counter()
+    if backend == "ray":
+        from ncbf_gym.distributed import run_tasks
+
+        retries = DEFAULT_MAX_RETRIES if max_retries is None else max_retries
+        run = run_tasks(
+            _train_task,
+            [(configs[s],) for s in seed_list],
+            keys=[{"seed": s} for s in seed_list],
+            address=address,
+            max_retries=retries,
+            progress=progress,
+            desc="train",
+            unit="seed",
+        )
+        for s, res in zip(seed_list, run.results, strict=True):
+            if res is None:
+                continue
+            for rel, data in res["files"].items():
+                path = dirs[s] / rel
+                path.parent.mkdir(parents=True, exist_ok=True)
+                path.write_bytes(data)
+            paths = {k: dirs[s] / rel for k, rel in res["paths"].items()}
+            runs[s] = TrainResult(config=configs[s], summary=res["summary"], paths=paths)
+        failures = list(run.failures)
+        backend_info = {
+            "name": "ray",
+            "address": run.address,
+            "cpus": run.cpus,
+            "max_retries": retries,
+        }
+    else:
+        for s in seed_list:
+            runs[s] = train(configs[s], dirs[s], progress=progress)
+        backend_info = {"name": "local"}
+    seconds = time.perf_counter() - t0
+    summary = _seeds_summary(config, seed_list, runs, failures, out, backend_info, seconds)
+    paths = {"seeds_summary": out / "seeds_summary.json"}
+    paths["seeds_summary"].write_text(json.dumps(summary, indent=2) + "\n")
+    paths.update({f"seed_{s}": dirs[s] for s in runs})
+    for f in failures:
+        logger.warning("seed failed: %s", f.describe())
+    return SeedsResult(
+        config=config,
+        seeds=seed_list,
+        runs=runs,
+        failures=failures,
+        summary=summary,
+        paths=paths,
+        seconds=seconds,
+    )
