@@ -27,7 +27,7 @@ from ncbf_gym.actions import ForceMap
 from ncbf_gym.errors import InputError
 from ncbf_gym.params import ACCParams
 
-__all__ = ["Agent", "Policy", "observation"]
+__all__ = ["Agent", "Policy", "observation", "observations"]
 
 
 @runtime_checkable
@@ -45,13 +45,43 @@ class Policy(Protocol):
         ...
 
 
+def observations(obs: Any) -> np.ndarray:
+    """One observation ``(3,)`` or a batch ``(n, 3)`` as a finite float64 array.
+
+    Raises:
+        InputError: ``obs`` is not numeric, has another shape, or holds a NaN or inf.
+    """
+    try:
+        arr = np.asarray(obs, dtype=np.float64)
+    except (TypeError, ValueError) as exc:
+        raise InputError(
+            f"observation {obs!r} is invalid: expected [v, z, v_lead] or a batch (n, 3) of them"
+        ) from exc
+    if arr.shape != (3,) and not (arr.ndim == 2 and arr.shape[1] == 3):
+        raise InputError(
+            f"observation of shape {arr.shape} is invalid: expected (3,) [v, z, v_lead] or (n, 3)"
+        )
+    if not np.all(np.isfinite(arr)):
+        bad = np.argwhere(~np.isfinite(np.atleast_2d(arr)))[:5].tolist()
+        raise InputError(
+            f"observation {obs!r} is invalid: not finite at (row, column) {bad}; expected "
+            "finite [v, z, v_lead]"
+        )
+    return arr
+
+
 def observation(obs: Any) -> tuple[float, float, float]:
     """``(v [m/s], z [m], v_lead [m/s])`` of one observation, as floats.
 
     Raises:
         InputError: ``obs`` is not three finite numbers.
     """
-    arr = np.asarray(obs, dtype=np.float64).reshape(-1)
+    try:
+        arr = np.asarray(obs, dtype=np.float64).reshape(-1)
+    except (TypeError, ValueError) as exc:
+        raise InputError(
+            f"observation {obs!r} is invalid: expected three finite numbers [v, z, v_lead]"
+        ) from exc
     if arr.size != 3 or not np.all(np.isfinite(arr)):
         raise InputError(
             f"observation {obs!r} is invalid: expected three finite numbers [v, z, v_lead]"
@@ -92,8 +122,12 @@ class Agent:
         episode_start: np.ndarray | None = None,
         deterministic: bool = True,
     ) -> tuple[np.ndarray, Any]:
-        """stable-baselines3's ``predict``: ``(actions, state)`` for one or a batch of obs."""
-        obs = np.asarray(observation)
+        """stable-baselines3's ``predict``: ``(actions, state)`` for one or a batch of obs.
+
+        Raises:
+            InputError: The observation is not ``(3,)`` or ``(n, 3)``, or not finite.
+        """
+        obs = observations(observation)
         if obs.ndim == 2:
             return np.stack([self.act(o) for o in obs]), state
         return self.act(obs), state

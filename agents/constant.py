@@ -7,7 +7,7 @@ from typing import Any
 
 import numpy as np
 
-from agents.base import Agent
+from agents.base import Agent, observation
 from ncbf_gym.errors import ConfigError
 from ncbf_gym.params import ACCParams
 
@@ -42,6 +42,7 @@ class ConstantAgent(Agent):
         self._action = np.array([self.action], dtype=np.float32)
 
     def act(self, obs: Any) -> np.ndarray:
+        observation(obs)  # a bad observation is an error even when it is not used
         return self._action.copy()
 
     def __repr__(self) -> str:

@@ -28,7 +28,7 @@ from typing import Any
 
 import numpy as np
 
-from agents.base import Agent
+from agents.base import Agent, observation, observations
 from ncbf_gym.errors import ConfigError, NCBFError
 from ncbf_gym.params import ACCParams
 
@@ -207,7 +207,7 @@ class PPOAgent(Agent):
             self.model.set_random_seed(seed)
 
     def act(self, obs: Any) -> np.ndarray:
-        obs = np.asarray(obs, dtype=np.float32).reshape(-1)
+        obs = np.asarray(observation(obs), dtype=np.float32)
         action, _ = self.model.predict(obs, deterministic=self.deterministic)
         return np.asarray(action, dtype=np.float32).reshape(1)
 
@@ -218,7 +218,8 @@ class PPOAgent(Agent):
         episode_start: np.ndarray | None = None,
         deterministic: bool = True,
     ) -> tuple[np.ndarray, Any]:
-        return self.model.predict(observation, state, episode_start, deterministic)
+        obs = observations(observation)  # SB3 turns a NaN into a NaN action or a crash
+        return self.model.predict(obs.astype(np.float32), state, episode_start, deterministic)
 
     def __repr__(self) -> str:
         return f"PPOAgent(model={self.model_ref!r})"

@@ -6,7 +6,7 @@ from typing import Any
 
 import numpy as np
 
-from agents.base import Agent
+from agents.base import Agent, observation
 from ncbf_gym.errors import ConfigError
 from ncbf_gym.params import ACCParams
 
@@ -35,4 +35,5 @@ class RandomAgent(Agent):
             self._rng = np.random.default_rng(seed)
 
     def act(self, obs: Any) -> np.ndarray:
+        observation(obs)  # a bad observation is an error even when it is not used
         return self._rng.uniform(-1.0, 1.0, size=1).astype(np.float32)

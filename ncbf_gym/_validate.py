@@ -14,6 +14,8 @@ def finite_array(name: str, value: object) -> np.ndarray:
         name: The argument's name, used in the message.
         value: A float or array-like of floats.
     """
+    if value is None:  # numpy would make it a NaN
+        raise InputError(f"{name}=None is not a real number or array of them")
     try:
         arr = np.asarray(value, dtype=np.float64)
     except (TypeError, ValueError) as exc:

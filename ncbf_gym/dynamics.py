@@ -14,6 +14,8 @@ traction force does not exceed the Coulomb friction ``r0``.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from ncbf_gym.errors import InputError
@@ -103,6 +105,20 @@ def _step_scalar(
     return v, z + lead - dist, dist
 
 
+def _not_finite(v, z, v_lead, u, lead) -> None:
+    """Raise the ``InputError`` of a NaN or infinite argument of :func:`step`, naming it."""
+    named = {"v": v, "z": z, "v_lead": v_lead, "u": u, "lead_distance": lead}
+    for name, value in named.items():
+        arr = np.asarray(value, dtype=np.float64)
+        if not np.isfinite(arr).all():
+            bad = np.ravel(arr[~np.isfinite(arr)] if arr.ndim else arr)[:5].tolist()
+            raise InputError(
+                f"dynamics.step: {name} must be finite; got {bad} (a NaN or infinite state, "
+                "input or lead distance)"
+            )
+    raise InputError("dynamics.step: the state, input and lead distance must be finite")
+
+
 def step(
     v: np.ndarray | float,
     z: np.ndarray | float,
@@ -131,6 +147,10 @@ def step(
         ``(v_next, z_next, ego_distance)``: speed [m/s], gap [m] and the distance the ego
         travelled [m], as float64 arrays of the broadcast shape; as floats when every state
         argument is a float (a lean path with the same arithmetic, equal bit for bit).
+
+    Raises:
+        InputError: A NaN or infinite ``v``, ``z``, ``v_lead``, ``u`` or ``lead_distance``
+            (the message names it), a bad ``dt`` or ``substeps``.
     """
     dt = params.dt if dt is None else float(dt)
     if not (np.isfinite(dt) and dt > 0):
@@ -145,10 +165,17 @@ def step(
         and (lead_distance is None or type(lead_distance) in _FLOATS)
     ):
         lead = v_lead * dt if lead_distance is None else lead_distance
+        if not math.isfinite(v + z + u + lead):
+            _not_finite(v, z, v_lead, u, lead)
         return _step_scalar(float(v), float(z), float(u), float(lead), params, dt, substeps)
     v, z, v_lead, u = np.broadcast_arrays(
         *(np.asarray(a, dtype=np.float64) for a in (v, z, v_lead, u))
     )
+    lead_d = v_lead if lead_distance is None else np.asarray(lead_distance, np.float64)
+    with np.errstate(invalid="ignore", over="ignore"):
+        total = v + z + u + lead_d
+    if not np.isfinite(total).all():
+        _not_finite(v, z, v_lead, u, lead_d)
     h = dt / substeps
     v = v.copy()
     dist = np.zeros_like(v)

@@ -45,11 +45,17 @@ __all__ = [
     "make_backend",
     "backend_names",
     "VERIFY_TOL",
+    "OPTIMALITY_TOL",
 ]
 
 VERIFY_TOL = 1e-6
 """Tolerance of the check of a backend's point: [m/s^2] on ``a`` (1.65e-3 N at the paper's
 mass) and [m^2/s^3] on the CLF row."""
+
+OPTIMALITY_TOL = 5e-6
+"""Largest distance of a backend's input from the exact optimum that is accepted
+[m/s^2] (8.25e-3 N at the paper's mass, below the filter's 1e-2 N intervention
+threshold). The cost is strongly convex in ``a``, so the optimum is unique."""
 
 _INF = np.inf
 

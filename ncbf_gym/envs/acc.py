@@ -16,7 +16,7 @@ from ncbf_gym.errors import ConfigError, InputError
 from ncbf_gym.lead import LeadProfile, make_lead
 from ncbf_gym.params import ACCParams
 
-__all__ = ["ACCEnv", "top_speed"]
+__all__ = ["ACCEnv", "top_speed", "check_v0", "check_z0"]
 
 
 def top_speed(params: ACCParams) -> float:
@@ -35,6 +35,30 @@ def top_speed(params: ACCParams) -> float:
         "ACCEnv needs r1 > 0 or r2 > 0 so that the ego has a finite top speed "
         f"(got r1={params.r1}, r2={params.r2})"
     )
+
+
+def check_v0(v0: object, v_top: float, err: type[Exception]) -> float:
+    """``v0`` as a float in ``[0, v_top]`` [m/s], else ``err`` naming it."""
+    if isinstance(v0, bool) or not isinstance(v0, (int, float, np.floating, np.integer)):
+        raise err(f"v0={v0!r} is invalid: expected a speed in [0, {v_top:.4g}] m/s")
+    x = float(v0)
+    if not 0.0 <= x <= v_top:
+        raise err(
+            f"v0={v0!r} is invalid: expected a speed in [0, {v_top:.4g}] m/s (the ego's top speed)"
+        )
+    return x
+
+
+def check_z0(z0: object, gap_range: float, err: type[Exception]) -> float:
+    """``z0`` as a float in ``(0, gap_range]`` [m], else ``err`` naming it."""
+    if isinstance(z0, bool) or not isinstance(z0, (int, float, np.floating, np.integer)):
+        raise err(f"z0={z0!r} is invalid: expected a gap in (0, {gap_range}] m")
+    x = float(z0)
+    if not 0.0 < x <= gap_range:
+        raise err(
+            f"z0={z0!r} is invalid: expected a gap in (0, {gap_range}] m (z <= 0 is a collision)"
+        )
+    return x
 
 
 class ACCEnv(gym.Env):
@@ -176,26 +200,10 @@ class ACCEnv(gym.Env):
 
     # ------------------------------------------------------------------ checks
     def _check_v0(self, v0: object, err: type[Exception]) -> float:
-        if isinstance(v0, bool) or not isinstance(v0, (int, float, np.floating, np.integer)):
-            raise err(f"v0={v0!r} is invalid: expected a speed in [0, {self.top_speed:.4g}] m/s")
-        x = float(v0)
-        if not 0.0 <= x <= self.top_speed:
-            raise err(
-                f"v0={v0!r} is invalid: expected a speed in [0, {self.top_speed:.4g}] m/s "
-                "(the ego's top speed)"
-            )
-        return x
+        return check_v0(v0, self.top_speed, err)
 
     def _check_z0(self, z0: object, err: type[Exception]) -> float:
-        if isinstance(z0, bool) or not isinstance(z0, (int, float, np.floating, np.integer)):
-            raise err(f"z0={z0!r} is invalid: expected a gap in (0, {self.gap_range}] m")
-        x = float(z0)
-        if not 0.0 < x <= self.gap_range:
-            raise err(
-                f"z0={z0!r} is invalid: expected a gap in (0, {self.gap_range}] m "
-                "(z <= 0 is a collision)"
-            )
-        return x
+        return check_z0(z0, self.gap_range, err)
 
     # ------------------------------------------------------------------ action map
     def action_to_force(self, action: float) -> float:

@@ -45,7 +45,7 @@ except ImportError as exc:  # pragma: no cover - depends on the installed extras
 
 from ncbf_gym import dynamics
 from ncbf_gym.actions import ForceMap, scalar_action
-from ncbf_gym.envs.acc import ACCEnv, top_speed
+from ncbf_gym.envs.acc import ACCEnv, check_v0, check_z0, top_speed
 from ncbf_gym.errors import ConfigError, InputError
 from ncbf_gym.lead import LEAD_PROFILES, LeadProfile, make_lead
 from ncbf_gym.params import ACCParams
@@ -518,7 +518,11 @@ class ACCHighwayEnv(HighwayEnv):
             )
         new = {**self.config, **config}
         params = ACCParams.coerce(new["params"])
-        if "policy_frequency" not in config:
+        numeric = all(
+            not isinstance(new[k], bool) and isinstance(new[k], (int, float, np.number))
+            for k in ("simulation_frequency", "policy_frequency")
+        )
+        if "policy_frequency" not in config and numeric and new["policy_frequency"] > 0:
             old_ratio = new["simulation_frequency"] / new["policy_frequency"]
             pf = 1.0 / params.dt
             new["policy_frequency"] = round(pf) if abs(pf - round(pf)) < 1e-9 else pf
@@ -590,6 +594,27 @@ class ACCHighwayEnv(HighwayEnv):
         if c["duration"] is not None:
             _real("duration", c["duration"], lambda x: x > 0, "None or a duration > 0 [s]")
         _real("road_length", c["road_length"], lambda x: x > 0, "a length > 0 [m]")
+        for key in ("screen_width", "screen_height"):
+            px = c[key]
+            if isinstance(px, bool) or not isinstance(px, (int, np.integer)) or px < 1:
+                raise ConfigError(
+                    f"config[{key!r}]={px!r} is invalid: expected an integer >= 1 [px]"
+                )
+        _real("scaling", c["scaling"], lambda x: x > 0, "a scale > 0 [px/m]")
+        centre = c["centering_position"]
+        if (
+            not isinstance(centre, (list, tuple))
+            or len(centre) != 2
+            or any(isinstance(x, bool) or not isinstance(x, (int, float)) for x in centre)
+            or not all(math.isfinite(x) for x in centre)
+        ):
+            raise ConfigError(
+                f"config['centering_position']={centre!r} is invalid: expected two finite "
+                "numbers [x, y] (fractions of the screen)"
+            )
+        for key in ("show_trajectories", "render_agent", "real_time_rendering"):
+            if not isinstance(c[key], (bool, np.bool_)):
+                raise ConfigError(f"config[{key!r}]={c[key]!r} is invalid: expected True or False")
         if c["action"] != _ACTION_CONFIG:
             raise ConfigError(
                 f"config['action']={c['action']!r} is invalid: the action of "
@@ -640,26 +665,10 @@ class ACCHighwayEnv(HighwayEnv):
             )
 
     def _check_v0(self, v0: object, v_top: float, err: type[Exception]) -> float:
-        if isinstance(v0, bool) or not isinstance(v0, (int, float, np.floating, np.integer)):
-            raise err(f"v0={v0!r} is invalid: expected a speed in [0, {v_top:.4g}] m/s")
-        x = float(v0)
-        if not 0.0 <= x <= v_top:
-            raise err(
-                f"v0={v0!r} is invalid: expected a speed in [0, {v_top:.4g}] m/s "
-                "(the ego's top speed)"
-            )
-        return x
+        return check_v0(v0, v_top, err)
 
     def _check_z0(self, z0: object, err: type[Exception]) -> float:
-        if isinstance(z0, bool) or not isinstance(z0, (int, float, np.floating, np.integer)):
-            raise err(f"z0={z0!r} is invalid: expected a gap in (0, {self.gap_range}] m")
-        x = float(z0)
-        if not 0.0 < x <= self.gap_range:
-            raise err(
-                f"z0={z0!r} is invalid: expected a gap in (0, {self.gap_range}] m "
-                "(z <= 0 is a collision)"
-            )
-        return x
+        return check_z0(z0, self.gap_range, err)
 
     def update_metadata(self, video_real_time_ratio: float = 1.0) -> None:
         """``render_fps``: one frame per action, in real time by default [Hz]."""
