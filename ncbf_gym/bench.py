@@ -1,8 +1,8 @@
 """``ncbf-gym bench``: the speed of the filter backends, the environments and PPO.
 
-Every figure is a median over repeats with the min-max range, and every ratio of the
-speed goals is computed from figures of the same run (the machine may be shared and
-noisy; only ratios inside one run are compared). Written as ``bench.json`` and
+Every figure is a median over repeats with the min-max range of this process's CPU time
+(steadier than wall time when other processes share the machine), and every ratio of
+the speed goals is computed from figures of the same run. Written as ``bench.json`` and
 ``bench.md``.
 
 Measured:
@@ -45,7 +45,11 @@ GOALS = {
     "analytic_rel_error_vs_daqp": ("<=", 1e-9, "max |u - u_daqp| / max(1 N, |u_daqp|)"),
     "vector_vs_sync": (">=", 100.0, "ACCVectorEnv + filter (N=16384) / SyncVectorEnv filtered"),
     "vector_filter_overhead": ("<=", 1.5, "ACCVectorEnv + filter / ACCVectorEnv (N=16384)"),
-    "ppo_filter_ratio": (">=", 0.95, "PPO env-steps/s with the filter / without"),
+    "ppo_filter_ratio": (
+        ">=",
+        0.95,
+        "PPO env-steps/s with the filter / without (SB3VecEnv of ACCVectorEnv, 16 envs)",
+    ),
 }
 """The speed goals (issue 6): ``(comparison, bound, meaning)`` by ratio name."""
 
@@ -98,6 +102,11 @@ class BenchConfig:
 
 
 # ---------------------------------------------------------------------- timing
+_clock = time.process_time
+"""CPU time of this process [s]: on a shared machine far steadier than wall time (numpy's
+element-wise work and PPO with one torch thread run on this process's thread)."""
+
+
 def _stats(samples: list[float]) -> dict[str, float]:
     arr = np.asarray(samples, dtype=np.float64)
     return {"median": float(np.median(arr)), "min": float(arr.min()), "max": float(arr.max())}
@@ -151,20 +160,20 @@ def bench_backends(cfg: BenchConfig) -> dict[str, dict[str, Any]]:
         u = np.array([r.u for r in results])
 
         def call(flt=flt) -> float:
-            t0 = time.perf_counter()
+            t0 = _clock()
             for s in states:
                 flt.certify(*s)
-            return (time.perf_counter() - t0) / len(states)
+            return (_clock() - t0) / len(states)
 
         # The solver alone on the same QP (the analytic one: its scalar closed form).
         if flt.backend is None:
             solve = flt._scalar_solve
 
             def solver_only(solve=solve) -> float:
-                t0 = time.perf_counter()
+                t0 = _clock()
                 for s in states:
                     solve(*s)
-                return (time.perf_counter() - t0) / len(states)
+                return (_clock() - t0) / len(states)
         else:
             problems = []
             for v, z, vl, u_ref in states:
@@ -177,10 +186,10 @@ def bench_backends(cfg: BenchConfig) -> dict[str, dict[str, Any]]:
                 problems.append(qp.matrices(0))
 
             def solver_only(backend=flt.backend, problems=problems) -> float:
-                total = 0.0
+                t0 = _clock()
                 for P, q, G, h in problems:
-                    total += timed_solve(backend, P, q, G, h)[2]
-                return total / len(problems)
+                    timed_solve(backend, P, q, G, h)  # never raises: failures are statuses
+                return (_clock() - t0) / len(problems)
 
         err = np.abs(u - exact)
         failed = sum(str(r.status).startswith("failed") for r in results)
@@ -198,31 +207,35 @@ def bench_backends(cfg: BenchConfig) -> dict[str, dict[str, Any]]:
 
 
 # ---------------------------------------------------------------------- environments
+_MAX_VECTOR_CALLS = 1000
+"""At most this many vector steps per measurement (small N would otherwise take minutes)."""
+
+
 def _drive_scalar(env: Any, steps: int, seed: int = 0) -> float:
     """Seconds per step of ``env`` over ``steps`` random actions (resets excluded)."""
     actions = np.random.default_rng(seed).uniform(-1.0, 1.0, (steps, 1)).astype(np.float32)
     env.reset(seed=seed)
     elapsed = 0.0
-    t0 = time.perf_counter()
+    t0 = _clock()
     for a in actions:
         _, _, term, trunc, _ = env.step(a)
         if term or trunc:
-            elapsed += time.perf_counter() - t0
+            elapsed += _clock() - t0
             env.reset()
-            t0 = time.perf_counter()
-    return (elapsed + time.perf_counter() - t0) / steps
+            t0 = _clock()
+    return (elapsed + _clock() - t0) / steps
 
 
 def _drive_vector(venv: Any, env_steps: int, seed: int = 0) -> float:
     """Seconds per env-step of a vector env (``num_envs`` env-steps per call)."""
     n = venv.num_envs
-    calls = max(3, env_steps // n)
+    calls = max(3, min(env_steps // n, _MAX_VECTOR_CALLS))
     actions = np.random.default_rng(seed).uniform(-1.0, 1.0, (8, n, 1)).astype(np.float32)
     venv.reset(seed=seed)
-    t0 = time.perf_counter()
+    t0 = _clock()
     for k in range(calls):
         venv.step(actions[k % 8])
-    return (time.perf_counter() - t0) / (calls * n)
+    return (_clock() - t0) / (calls * n)
 
 
 def bench_envs(cfg: BenchConfig, backends: list[str]) -> dict[str, dict[str, Any]]:
@@ -292,26 +305,36 @@ def bench_ppo(cfg: BenchConfig) -> dict[str, Any]:
         }
     import gymnasium as gym
 
+    from ncbf_gym.envs.vector import ACCVectorEnv
     from ncbf_gym.registration import ACC_ID, ACC_NCBF_ID
+    from ncbf_gym.sb3 import SB3VecEnv
+    from ncbf_gym.wrappers import VectorSafetyFilterWrapper
 
     torch.set_num_threads(1)
-    out: dict[str, Any] = {"timesteps": cfg.ppo_timesteps, "threads": 1}
+    out: dict[str, Any] = {"timesteps": cfg.ppo_timesteps, "threads": 1, "vector_envs": 16}
     n_steps = min(2048, cfg.ppo_timesteps)
-    for key, env_id in (("ppo", ACC_ID), ("ppo+filter", ACC_NCBF_ID)):
+    makers = {
+        "ppo": lambda: gym.make(ACC_ID),
+        "ppo+filter": lambda: gym.make(ACC_NCBF_ID),
+        "ppo[vector]": lambda: SB3VecEnv(ACCVectorEnv(16)),
+        "ppo[vector]+filter": lambda: SB3VecEnv(VectorSafetyFilterWrapper(ACCVectorEnv(16))),
+    }
+    for key, make in makers.items():
+        rollout = n_steps if "vector" not in key else max(1, n_steps // 16)
 
-        def run(env_id=env_id) -> float:
+        def run(make=make, rollout=rollout) -> float:
             model = PPO(
                 "MlpPolicy",
-                gym.make(env_id),
-                n_steps=n_steps,
+                make(),
+                n_steps=rollout,
                 batch_size=64,
                 seed=0,
                 device="cpu",
                 verbose=0,
             )
-            t0 = time.perf_counter()
+            t0 = _clock()
             model.learn(total_timesteps=cfg.ppo_timesteps)
-            return (time.perf_counter() - t0) / cfg.ppo_timesteps
+            return (_clock() - t0) / cfg.ppo_timesteps
 
         out[key] = {"step_s": _repeat(run, max(1, min(cfg.repeats, 3)))}
         out[key]["env_steps_per_s"] = _rate_of(out[key]["step_s"])
@@ -340,7 +363,8 @@ def _ratios(backends: dict, envs: dict, ppo: dict) -> dict[str, float | None]:
     if "daqp" in backends:
         ratios["analytic_rel_error_vs_daqp"] = backends["daqp"]["max_rel_error"]
     if "ppo" in ppo:
-        ratios["ppo_filter_ratio"] = med(ppo["ppo"]) / med(ppo["ppo+filter"])
+        ratios["ppo_filter_ratio"] = med(ppo["ppo[vector]"]) / med(ppo["ppo[vector]+filter"])
+        ratios["ppo_filter_ratio_single_env"] = med(ppo["ppo"]) / med(ppo["ppo+filter"])
     return ratios
 
 
@@ -429,7 +453,8 @@ def markdown(result: dict) -> str:
         "# ncbf-gym bench",
         "",
         f"Machine: {m['platform']}, {m['cpus']} CPUs, Python {m['python']}, numpy {m['numpy']}. "
-        f"Medians (min-max) over {cfg['repeats']} repeats; run took {result['seconds']:.0f} s.",
+        f"CPU time of the process, medians (min-max) over {cfg['repeats']} repeats; the run "
+        f"took {result['seconds']:.0f} s of wall time.",
         "",
         "## Filter backends (NCBF + braking guard + CLF, one state per call)",
         "",
@@ -454,12 +479,19 @@ def markdown(result: dict) -> str:
     for key, e in result["envs"].items():
         lines.append(f"| {key} | {e['n']} | {_rate(e['env_steps_per_s'])} | {_us(e['step_s'])} |")
     ppo = result["ppo"]
-    lines += ["", "## PPO (stable-baselines3, MlpPolicy, CPU, one env, 1 torch thread)", ""]
+    lines += [
+        "",
+        "## PPO (stable-baselines3, MlpPolicy, CPU, 1 torch thread)",
+        "",
+        "One `gym.make` env, or 16 batched envs through `ncbf_gym.sb3.SB3VecEnv`; "
+        f"{ppo.get('timesteps', 0)} timesteps per run.",
+        "",
+    ]
     if "skipped" in ppo:
         lines.append(f"Skipped: {ppo['skipped']}")
     else:
         lines += ["| run | env-steps/s |", "|---|---|"]
-        for key in ("ppo", "ppo+filter"):
+        for key in ("ppo", "ppo+filter", "ppo[vector]", "ppo[vector]+filter"):
             lines.append(f"| {key} | {_rate(ppo[key]['env_steps_per_s'])} |")
     lines += ["", "## Goals (ratios inside this run)", "", "| goal | ratio | bound | verdict |"]
     lines.append("|---|---|---|---|")
@@ -467,6 +499,9 @@ def markdown(result: dict) -> str:
         value = result["ratios"][name]
         shown = "-" if value is None else f"{value:.3g}"
         lines.append(f"| {g['meaning']} | {shown} | {g['op']} {g['bound']:g} | {g['verdict']} |")
+    single = result["ratios"].get("ppo_filter_ratio_single_env")
+    if single is not None:
+        lines += ["", f"PPO with one `gym.make` env: with the filter / without = {single:.3g}."]
     return "\n".join(lines) + "\n"
 
 

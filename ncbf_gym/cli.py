@@ -5,13 +5,17 @@ Subcommands::
     ncbf-gym reproduce   [--out DIR]     the paper's Section V: figures, CSV, summary
     ncbf-gym feasibility [--out DIR]     Theorem 2 against the exact QP over (v, z)
     ncbf-gym train       [--config F] [--filter NAME] [--timesteps N] [--out DIR]
+                         [--seeds N] [--backend local|ray] [--address A]
     ncbf-gym benchmark   [--config F] [--out DIR] [--quick] [--agents ...] [--seeds N]
+                         [--backend local|ray] [--address A]
     ncbf-gym record      [--env ID] [--policy P] [--out F.gif|F.mp4] [--seed N]
     ncbf-gym bench       [--quick] [--out DIR] [--backends ...]   speed, with the goal ratios
 
 Progress goes to ``logging`` (stderr); the short final summary and the paths written go
 to stdout. Bad arguments and any :class:`~ncbf_gym.errors.NCBFError` end with exit code 2
-and a one-line message, without a traceback.
+and a one-line message, without a traceback. A ``--backend ray`` run in which some tasks
+failed on every attempt writes everything else, lists the failures and ends with exit
+code 1.
 """
 
 from __future__ import annotations
@@ -129,10 +133,17 @@ def _add_train_benchmark(sub) -> None:
         "--timesteps", type=_positive_int, default=None, help="training steps (default: config's)"
     )
     train.add_argument("--seed", type=int, default=None, help="seed (default: the config's)")
+    train.add_argument(
+        "--seeds",
+        type=_positive_int,
+        default=None,
+        help="train N runs, seeds SEED..SEED+N-1, into --out/seed_<seed>/ with seeds_summary.json",
+    )
     train.add_argument("--env-id", default="ncbf_gym/ACC-v0", help="env id (block of the config)")
     train.add_argument(
         "--out", type=Path, default=None, help="output directory (default results/train/FILTER)"
     )
+    _add_backend(train, "seed")
 
     bench = sub.add_parser(
         "benchmark",
@@ -152,7 +163,32 @@ def _add_train_benchmark(sub) -> None:
     bench.add_argument("--filters", nargs="+", metavar="NAME", help="only these filters")
     bench.add_argument("--scenarios", nargs="+", metavar="NAME", help="only these scenarios")
     bench.add_argument("--seeds", type=_positive_int, default=None, help="number of seeds 0..N-1")
-    bench.add_argument("--workers", type=_positive_int, default=None, help="local worker processes")
+    bench.add_argument(
+        "--workers",
+        type=_positive_int,
+        default=None,
+        help="local worker processes, or the CPUs of a local Ray instance",
+    )
+    _add_backend(bench, "(cell, seed) episode")
+
+
+def _add_backend(parser: argparse.ArgumentParser, task: str) -> None:
+    from ncbf_gym.distributed import BACKENDS  # no Ray import: names only
+
+    parser.add_argument(
+        "--backend",
+        choices=BACKENDS,
+        default="local",
+        help=f"local: this machine, no Ray; ray: one Ray task per {task} (needs the ray "
+        "extra), retried on failure (default %(default)s)",
+    )
+    parser.add_argument(
+        "--address",
+        default=None,
+        metavar="ADDR",
+        help="with --backend ray: join a Ray cluster ('auto' on a node of it, or "
+        "ray://HEAD:10001); default: start a local Ray instance",
+    )
 
 
 def _prepare_out(out: Path) -> Path:
@@ -244,9 +280,15 @@ def _cmd_feasibility(args: argparse.Namespace) -> int:
     return 0
 
 
+EXIT_FAILED_TASKS = 1
+"""Exit code of a Ray run in which some tasks failed on every attempt (the rest is written)."""
+
+
 def _cmd_train(args: argparse.Namespace) -> int:
+    from ncbf_gym.distributed import check_backend
     from ncbf_gym.training import load_ppo_config, train
 
+    check_backend(args.backend, args.address)
     config = load_ppo_config(args.config, env_id=args.env_id)
     changes = {}
     if args.filter is not None:
@@ -257,6 +299,8 @@ def _cmd_train(args: argparse.Namespace) -> int:
         changes["seed"] = args.seed
     config = config.replace(**changes)
     out = _prepare_out(args.out or Path("results/train") / config.filter)
+    if args.seeds is not None or args.backend != "local":
+        return _train_seeds(args, config, out)
     result = train(config, out)
     s = result.summary
     lines = [
@@ -276,9 +320,38 @@ def _cmd_train(args: argparse.Namespace) -> int:
     return 0
 
 
+def _train_seeds(args: argparse.Namespace, config, out: Path) -> int:
+    from ncbf_gym.training import train_seeds
+
+    result = train_seeds(config, out, args.seeds or 1, backend=args.backend, address=args.address)
+    s = result.summary
+    lines = [
+        f"train: {len(result.runs)}/{len(result.seeds)} seeds x {config.n_timesteps} steps "
+        f"in {result.seconds:.1f} s, filter={config.filter}, backend {args.backend}, "
+        f"results in {out}"
+    ]
+    for r in s["runs"]:
+        evals = ", ".join(
+            f"{lead} reward {e['mean_reward']:.1f} ({e['collisions']} collisions)"
+            for lead, e in r["evaluation"].items()
+        )
+        lines.append(
+            f"  seed {r['seed']}: {r['episodes']} episodes, {r['collisions']} collisions, "
+            f"{r['violations']} steps below a0" + (f"; evaluation: {evals}" if evals else "")
+        )
+    if result.failures:
+        lines.append(f"  FAILED: {len(result.failures)} seed(s) failed on every attempt:")
+        lines += [f"    {f.describe()}" for f in result.failures]
+    lines += [f"  wrote {path}" for path in result.paths.values()]
+    _write(lines)
+    return EXIT_FAILED_TASKS if result.failures else 0
+
+
 def _cmd_benchmark(args: argparse.Namespace) -> int:
     from ncbf_gym.benchmark import load_benchmark_config, run_benchmark
+    from ncbf_gym.distributed import check_backend
 
+    check_backend(args.backend, args.address)
     config = load_benchmark_config(args.config, quick=args.quick)
     config = config.select(
         agents=args.agents, filters=args.filters, scenarios=args.scenarios, seeds=args.seeds
@@ -286,15 +359,16 @@ def _cmd_benchmark(args: argparse.Namespace) -> int:
     if args.workers is not None:
         config = config.replace(workers=args.workers)
     out = _prepare_out(args.out or Path("results") / time.strftime("%Y%m%d-%H%M%S"))
-    result = run_benchmark(config, out)
+    result = run_benchmark(config, out, backend=args.backend, address=args.address)
     lines = [
         f"benchmark: {len(result.rows)} episodes ({result.cells} cells x "
-        f"{len(config.seeds)} seeds) in {result.seconds:.1f} s, results in {out}",
+        f"{len(config.seeds)} seeds) in {result.seconds:.1f} s, backend {args.backend}, "
+        f"results in {out}",
         *(f"  {line}" for line in result.headline()),
         *(f"  wrote {path}" for path in result.paths.values()),
     ]
     _write(lines)
-    return 0
+    return EXIT_FAILED_TASKS if result.failures else 0
 
 
 # ---------------------------------------------------------------------- record
@@ -427,6 +501,81 @@ def _add_bench(sub) -> None:
         help="filter backends to measure (default: every installed one)",
     )
     bench.add_argument("--no-ppo", action="store_true", help="skip the PPO measurement")
+    bench.add_argument(
+        "--solver-table",
+        action="store_true",
+        help="instead of the speed run: each numeric solver's max violation and failure rate "
+        "on --table-states states of the QP, scaled and in newtons (solver_table.md/.json)",
+    )
+    bench.add_argument(
+        "--table-states",
+        type=_positive_int,
+        default=10_000,
+        metavar="N",
+        help="states of --solver-table (default 10000)",
+    )
+    bench.add_argument(
+        "--soak",
+        type=_positive_int,
+        default=None,
+        metavar="N",
+        help="instead of the speed run: N filtered env-steps of random policies and random "
+        "leads, within and beyond the ego's braking capability (soak.json/.md)",
+    )
+    bench.add_argument(
+        "--soak-envs",
+        type=_positive_int,
+        default=1024,
+        metavar="N",
+        help="environments per round of --soak (default 1024)",
+    )
+
+
+def _cmd_bench_extras(args: argparse.Namespace, out: Path) -> int:
+    """``--solver-table`` and ``--soak``: write their reports into ``out``."""
+    import json
+
+    lines = []
+    if args.solver_table:
+        from ncbf_gym.solver_table import solver_table, solver_table_markdown
+
+        table = solver_table(args.table_states)
+        command = f"ncbf-gym bench --solver-table --table-states {args.table_states}"
+        (out / "solver_table.json").write_text(json.dumps(table, indent=2) + "\n")
+        (out / "solver_table.md").write_text(solver_table_markdown(table, command))
+        lines.append(f"solver table: {table['states']} states, {table['seconds']:.0f} s")
+        for key, r in table["results"].items():
+            lines.append(
+                f"  {key}: failure rate {100.0 * r['failure_rate']:.2f} %, "
+                f"max violation {r['max_violation_N']:.3g} N"
+            )
+        lines += [f"  wrote {out / 'solver_table.md'}", f"  wrote {out / 'solver_table.json'}"]
+    if args.soak is not None:
+        from ncbf_gym.soak import run_soak, write_soak
+
+        runs = [
+            {"capability": "within"},
+            {"capability": "beyond"},
+            {"capability": "within", "guard": None},
+        ]
+        results = [run_soak(args.soak, num_envs=args.soak_envs, **kw) for kw in runs]
+        paths = write_soak(results, out)
+        for res in results:
+            lines.append(
+                f"soak {res['capability']} capability, guard={res['filter']['guard']}: "
+                f"{res['env_steps']} env-steps, {res['collisions']} collisions, "
+                f"{res['violations']} violations, {res['infeasible']} infeasible, "
+                f"{res['fallbacks']} fallbacks, {res['solver_faults']} solver faults"
+            )
+            sd = res["sampled_data"]
+            if sd["env_steps"]:
+                lines.append(
+                    f"  between samples ({sd['env_steps']} steps): min gap {sd['min_z']:.3f} m, "
+                    f"min Theta {sd['min_theta']:.4g}, min h_b {sd['min_guard']:.3f} m"
+                )
+        lines += [f"  wrote {path}" for path in paths.values()]
+    _write(lines)
+    return 0
 
 
 def _cmd_bench(args: argparse.Namespace) -> int:
@@ -435,6 +584,8 @@ def _cmd_bench(args: argparse.Namespace) -> int:
     from ncbf_gym.bench import BenchConfig, run_bench, write_bench
 
     out = _prepare_out(args.out)
+    if args.solver_table or args.soak is not None:
+        return _cmd_bench_extras(args, out)
     cfg = BenchConfig.quick() if args.quick else BenchConfig()
     if args.no_ppo:
         cfg = dataclasses.replace(cfg, ppo_timesteps=0)

@@ -5,12 +5,20 @@ braking guard), the speed limits and the input limits, by solving the paper's QP
 (eq. 36) each call. ``barrier="ncbf", guard=None, clf=True`` with ``u_ref = Fr(v)`` is
 exactly the paper's controller (:meth:`SafetyFilter.paper`).
 
-Policy when a numeric backend fails (it raises, returns nothing or NaN, returns a point
-that violates a row by more than :data:`ncbf_gym.qp.VERIFY_TOL`, reports a status other
-than solved, or calls a feasible QP infeasible): with ``on_failure="analytic"`` (the
-default) the exact analytic solution, or its documented fallback, is applied instead and
-``status`` says ``"failed: <reason>"``; with ``on_failure="raise"`` a ``SolverError`` is
-raised. A failing point is never applied.
+Every numeric backend's answer is checked against the exact analytic solution, which is
+always computed. The backend has failed when it raises (on any QP, feasible or not),
+returns nothing, a point of the wrong shape or a non-finite point, returns a point that
+violates a row by more than :data:`ncbf_gym.qp.VERIFY_TOL`, returns a feasible point
+whose input differs from the exact optimum by more than :data:`ncbf_gym.qp.OPTIMALITY_TOL`
+(a suboptimal answer is a wrong action too), reports a status other than solved on a
+feasible QP, or calls a feasible QP infeasible. Policy: with ``on_failure="analytic"``
+(the default) the exact analytic solution, or on an infeasible QP its documented
+fallback, is applied instead and ``status`` says ``"failed: <reason>"`` (the wrappers
+pass it on in ``info["safety/solver_status"]`` and count it in
+``info["safety/episode_solver_failures"]``); with ``on_failure="raise"`` a
+``SolverError`` is raised. A failing point is never applied. A backend that reports a
+non-solved status (without raising) on a QP that is infeasible agrees with the exact
+verdict: ``status`` is ``"infeasible"`` and the fallback is applied.
 """
 
 from __future__ import annotations
@@ -26,7 +34,15 @@ from ncbf_gym._validate import broadcast, choice, finite_array, nonnegative_arra
 from ncbf_gym.dynamics import resistance
 from ncbf_gym.errors import ConfigError, SolverError
 from ncbf_gym.params import ACCParams
-from ncbf_gym.qp import VERIFY_TOL, QPBackend, assemble, make_backend, solve_analytic, timed_solve
+from ncbf_gym.qp import (
+    OPTIMALITY_TOL,
+    VERIFY_TOL,
+    QPBackend,
+    assemble,
+    make_backend,
+    solve_analytic,
+    timed_solve,
+)
 
 __all__ = ["SafetyFilter", "FilterResult", "BARRIERS", "GUARDS", "INTERVENTION_TOL"]
 
@@ -37,6 +53,8 @@ GUARDS = ("braking", None)
 INTERVENTION_TOL = 1e-2
 """A correction ``|u - u_ref|`` above this counts as an intervention [N]."""
 ON_FAILURE = ("analytic", "raise")
+_SCALAR_LOOP = 24
+"""Up to this many states, a loop of the lean scalar solver beats one batched call."""
 _FLOATS = frozenset({float, int, np.float64})
 """Argument types of the lean scalar path (any other type takes the batched path)."""
 
@@ -271,7 +289,27 @@ class SafetyFilter:
         if self.backend is not None:
             return self._certify_reference(v, z, v_lead, u_ref)
         t0 = time.perf_counter()
-        sol = scalar.solve_batch(self._scalar_config, v, z, v_lead, u_ref)
+        if v.size <= _SCALAR_LOOP:  # a few states: the lean scalar solver per state
+            sols = [
+                self._scalar_solve(*args)
+                for args in zip(
+                    v.ravel().tolist(),
+                    z.ravel().tolist(),
+                    v_lead.ravel().tolist(),
+                    u_ref.ravel().tolist(),
+                    strict=True,
+                )
+            ]
+            sol = scalar.BatchSolution(
+                *(np.array([s[k] for s in sols]).reshape(v.shape) for k in range(3)),
+                *(np.array([s[k] for s in sols]).reshape(v.shape) for k in range(3, 5)),
+                np.array([s.active for s in sols], dtype=object).reshape(v.shape),
+                np.array(
+                    ["optimal" if s.feasible else "infeasible" for s in sols], dtype=object
+                ).reshape(v.shape),
+            )
+        else:
+            sol = scalar.solve_batch(self._scalar_config, v, z, v_lead, u_ref)
         solve_time = np.full(v.shape, (time.perf_counter() - t0) / max(v.size, 1))
         correction = sol.u - u_ref
         return FilterResult(
@@ -311,6 +349,10 @@ class SafetyFilter:
         if self.backend is not None:
             a, delta, active, feasible, fallback, status, solve_time = self._numeric(qp, exact)
         a = np.clip(a, qp.input_lo, qp.input_hi)
+        if self.backend is not None:
+            # A verified point may lie up to VERIFY_TOL outside the input limits; after the
+            # clip the slack must still cover the CLF row at the input actually applied.
+            delta = np.maximum(delta, qp.slack(a))
         u = np.where(a == qp.a_ref, u_ref, a * p.M)
         correction = u - u_ref
         return FilterResult(
@@ -344,15 +386,23 @@ class SafetyFilter:
             x, word, seconds = timed_solve(self.backend, *qp.matrices(i))
             solve_time[i] = seconds
             reason = None
-            if word == "solved":
+            if word.startswith("raised"):
+                reason = word  # a backend that raises is a fault, feasible QP or not
+            elif word == "solved":
                 if x is None or np.shape(x) != (2,):
                     reason = f"returned {x!r} instead of a point of shape (2,)"
                 elif not np.all(np.isfinite(x)):
                     reason = f"returned a non-finite point {np.asarray(x).tolist()}"
                 else:
                     viol = qp.violation_at(i, float(x[0]), float(x[1]))
+                    gap = abs(float(x[0]) - float(exact.a[i]))
                     if not viol <= VERIFY_TOL:
                         reason = f"returned a point violating a constraint by {viol:.3g}"
+                    elif exact.feasible[i] and not gap <= OPTIMALITY_TOL:
+                        reason = (
+                            f"returned a suboptimal point: a = {float(x[0]):.9g} m/s^2, the "
+                            f"exact optimum is {float(exact.a[i]):.9g} m/s^2"
+                        )
             elif exact.feasible[i]:
                 reason = (
                     "reported infeasible a QP whose feasible interval is not empty"

@@ -44,6 +44,8 @@ key                                meaning
 ``safety/episode_intervention_rate`` interventions / steps
 ``safety/episode_infeasible``      steps whose QP was infeasible
 ``safety/episode_fallbacks``       steps where the fallback was applied
+``safety/episode_solver_failures`` steps whose numeric backend failed (``solver_status``
+                                   ``failed: ...``; the exact solution was applied)
 ``safety/episode_mean_correction`` mean ``|u_safe - u_nominal|`` over the steps [N]
 ``safety/episode_max_correction``  largest ``|u_safe - u_nominal|`` [N]
 ``safety/episode_violations``      steps that ended with ``z < a0``
@@ -80,6 +82,7 @@ from ncbf_gym.actions import ForceMap, scalar_action
 from ncbf_gym.errors import ConfigError, InputError
 from ncbf_gym.filter import SafetyFilter
 from ncbf_gym.params import ACCParams
+from ncbf_gym.qp import QPBackend
 
 __all__ = [
     "SafetyFilterWrapper",
@@ -112,6 +115,7 @@ EPISODE_KEYS = (
     "safety/episode_intervention_rate",
     "safety/episode_infeasible",
     "safety/episode_fallbacks",
+    "safety/episode_solver_failures",
     "safety/episode_mean_correction",
     "safety/episode_max_correction",
     "safety/episode_violations",
@@ -121,9 +125,36 @@ EPISODE_KEYS = (
 """The episode-total ``info`` keys (running totals), e.g. for ``Monitor(info_keywords=...)``."""
 
 _FILTER_OPTIONS = ("hocbf_gains", "headway_time", "headway_gain", "guard_gain", "on_failure")
-_TOTALS = ("steps", "interventions", "infeasible", "fallbacks", "sum_abs", "max_abs", "violations")
+_TOTALS = (
+    "steps",
+    "interventions",
+    "infeasible",
+    "fallbacks",
+    "solver_failures",
+    "sum_abs",
+    "max_abs",
+    "violations",
+)
 WRAPPER_OPTIONS = ("barrier", "guard", "clf", "solver", "log_path", "time_solver", *_FILTER_OPTIONS)
 """Every keyword argument of :class:`SafetyFilterWrapper` after ``env``."""
+
+
+def _fit(owner: str, unwrapped: Any, space: Any) -> tuple[ACCParams, float, float]:
+    """The env's ``ACCParams`` and its action bounds, or a ``ConfigError`` saying why not."""
+    params = getattr(unwrapped, "params", None)
+    if not isinstance(params, ACCParams):
+        raise ConfigError(
+            f"{owner} needs env.unwrapped.params to be an ACCParams; "
+            f"{type(unwrapped).__name__}.params is {params!r}"
+        )
+    if not isinstance(space, spaces.Box) or space.shape not in ((1,), ()):
+        raise ConfigError(
+            f"{owner} needs a one-dimensional Box action space (a force); got {space!r}"
+        )
+    lo, hi = float(np.ravel(space.low)[0]), float(np.ravel(space.high)[0])
+    if not (math.isfinite(lo) and math.isfinite(hi) and hi > lo):
+        raise ConfigError(f"{owner} needs finite action bounds low < high; got [{lo}, {hi}]")
+    return params, lo, hi
 
 
 class SafetyFilterWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
@@ -134,7 +165,8 @@ class SafetyFilterWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         barrier: ``"ncbf"`` (the paper), ``"hocbf"``, ``"headway"`` or ``"none"``.
         guard: ``"braking"`` (default) or ``None`` (the paper's NCBF alone).
         clf: Add the relaxed CLF row (off by default: a safe action passes untouched).
-        solver: ``"analytic"`` (exact, default), ``"proxsuite"`` or a qpsolvers name.
+        solver: ``"analytic"`` (exact, default), ``"proxsuite"``, a qpsolvers name or a
+            :class:`~ncbf_gym.qp.QPBackend` instance (recorded in the env spec by its name).
         log_path: File to append one JSON line per intervention to (``None``: no log).
         time_solver: Report the solve wall time in ``safety/solve_time``; off by default
             so that ``info`` is a deterministic function of the seed and the actions
@@ -155,7 +187,7 @@ class SafetyFilterWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         barrier: str = "ncbf",
         guard: str | None = "braking",
         clf: bool = False,
-        solver: str = "analytic",
+        solver: str | QPBackend = "analytic",
         *,
         log_path: str | os.PathLike | None = None,
         time_solver: bool = False,
@@ -167,7 +199,8 @@ class SafetyFilterWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
             barrier=barrier,
             guard=guard,
             clf=clf,
-            solver=solver,
+            # A QPBackend instance (it may hold a module) is recorded by its name.
+            solver=solver if isinstance(solver, str) else getattr(solver, "name", "custom"),
             log_path=log_path,
             time_solver=time_solver,
             **filter_options,
@@ -188,23 +221,7 @@ class SafetyFilterWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
                 f"SafetyFilterWrapper needs an env whose unwrapped exposes acc_state = "
                 f"(v, z, v_lead); {name} has none (use ncbf_gym.envs.ACCEnv or add it)"
             )
-        params = getattr(unwrapped, "params", None)
-        if not isinstance(params, ACCParams):
-            raise ConfigError(
-                f"SafetyFilterWrapper needs env.unwrapped.params to be an ACCParams; "
-                f"{name}.params is {params!r}"
-            )
-        space = env.action_space
-        if not isinstance(space, spaces.Box) or space.shape not in ((1,), ()):
-            raise ConfigError(
-                f"SafetyFilterWrapper needs a one-dimensional Box action space (a force); "
-                f"got {space!r}"
-            )
-        lo, hi = float(np.ravel(space.low)[0]), float(np.ravel(space.high)[0])
-        if not (math.isfinite(lo) and math.isfinite(hi) and hi > lo):
-            raise ConfigError(
-                f"SafetyFilterWrapper needs finite action bounds low < high; got [{lo}, {hi}]"
-            )
+        params, lo, hi = _fit("SafetyFilterWrapper", unwrapped, env.action_space)
         unknown = sorted(set(filter_options) - set(_FILTER_OPTIONS))
         if unknown:
             raise ConfigError(
@@ -225,7 +242,7 @@ class SafetyFilterWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         self._log_file = None
         self.force_map = ForceMap.of(params, lo, hi)  # this action space -> forces [N]
         self._expected = f"an action in [{lo}, {hi}]"
-        self._shape = space.shape
+        self._shape = env.action_space.shape
         self.episode = -1  # index of the current episode (0 after the first reset)
         self._k = 0  # step index within the episode
         self._reset_totals(math.inf)
@@ -245,6 +262,7 @@ class SafetyFilterWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         self._interventions = 0
         self._infeasible = 0
         self._fallbacks = 0
+        self._solver_failures = 0
         self._sum_abs = 0.0  # [N]
         self._max_abs = 0.0  # [N]
         self._violations = 0
@@ -261,6 +279,7 @@ class SafetyFilterWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
             "safety/episode_intervention_rate": self._interventions / n if n else 0.0,
             "safety/episode_infeasible": self._infeasible,
             "safety/episode_fallbacks": self._fallbacks,
+            "safety/episode_solver_failures": self._solver_failures,
             "safety/episode_mean_correction": self._sum_abs / n if n else 0.0,
             "safety/episode_max_correction": self._max_abs,
             "safety/episode_violations": self._violations,
@@ -308,7 +327,8 @@ class SafetyFilterWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         info["safety/guard"] = float(res.guard)
         info["safety/slack"] = float(res.slack)
         info["safety/active"] = str(res.active)
-        info["safety/solver_status"] = str(res.status)
+        status = str(res.status)
+        info["safety/solver_status"] = status
         info["safety/solve_time"] = float(res.solve_time) if self.time_solver else 0.0
 
         z_next = float(self.env.unwrapped.acc_state[1])
@@ -316,6 +336,7 @@ class SafetyFilterWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         self._interventions += intervened
         self._infeasible += not feasible
         self._fallbacks += fallback
+        self._solver_failures += status.startswith("failed")
         self._sum_abs += abs(correction)
         self._max_abs = max(self._max_abs, abs(correction))
         self._violations += z_next < self.params.a0
@@ -464,7 +485,7 @@ class VectorSafetyFilterWrapper(gym.vector.VectorWrapper):
         barrier: str = "ncbf",
         guard: str | None = "braking",
         clf: bool = False,
-        solver: str = "analytic",
+        solver: str | QPBackend = "analytic",
         *,
         time_solver: bool = False,
         **filter_options: Any,
@@ -478,23 +499,7 @@ class VectorSafetyFilterWrapper(gym.vector.VectorWrapper):
                     f"VectorSafetyFilterWrapper needs a vector env whose unwrapped exposes "
                     f"{attr}; {name} has none (use ncbf_gym.envs.vector.ACCVectorEnv)"
                 )
-        params = getattr(unwrapped, "params", None)
-        if not isinstance(params, ACCParams):
-            raise ConfigError(
-                f"VectorSafetyFilterWrapper needs env.unwrapped.params to be an ACCParams; "
-                f"{name}.params is {params!r}"
-            )
-        space = env.single_action_space
-        if not isinstance(space, spaces.Box) or space.shape not in ((1,), ()):
-            raise ConfigError(
-                "VectorSafetyFilterWrapper needs a one-dimensional Box single action space; "
-                f"got {space!r}"
-            )
-        lo, hi = float(np.ravel(space.low)[0]), float(np.ravel(space.high)[0])
-        if not (math.isfinite(lo) and math.isfinite(hi) and hi > lo):
-            raise ConfigError(
-                f"VectorSafetyFilterWrapper needs finite action bounds low < high; got [{lo}, {hi}]"
-            )
+        params, lo, hi = _fit("VectorSafetyFilterWrapper", unwrapped, env.single_action_space)
         unknown = sorted(set(filter_options) - set(_FILTER_OPTIONS))
         if unknown:
             raise ConfigError(
@@ -534,6 +539,7 @@ class VectorSafetyFilterWrapper(gym.vector.VectorWrapper):
             "safety/episode_intervention_rate": rate,
             "safety/episode_infeasible": t["infeasible"].astype(np.int64),
             "safety/episode_fallbacks": t["fallbacks"].astype(np.int64),
+            "safety/episode_solver_failures": t["solver_failures"].astype(np.int64),
             "safety/episode_mean_correction": mean,
             "safety/episode_max_correction": t["max_abs"].copy(),
             "safety/episode_violations": t["violations"].astype(np.int64),
@@ -548,6 +554,13 @@ class VectorSafetyFilterWrapper(gym.vector.VectorWrapper):
         obs, info = self.env.reset(seed=seed, options=options)
         self._restart(slice(None), np.array(self.env.unwrapped.acc_states[1]))
         return obs, info
+
+    def reset_envs(self, mask: np.ndarray, seeds: Any = None) -> np.ndarray:
+        """Reset the environments of ``mask`` now and start their episode totals anew."""
+        obs = self.env.reset_envs(mask, seeds)
+        mask = np.asarray(mask, dtype=bool)
+        self._restart(mask, np.array(self.env.unwrapped.acc_states[1])[mask])
+        return obs
 
     def step(self, actions: Any) -> tuple[Any, np.ndarray, np.ndarray, np.ndarray, dict]:
         n = self.num_envs
@@ -590,6 +603,9 @@ class VectorSafetyFilterWrapper(gym.vector.VectorWrapper):
         t["interventions"] += res.intervened & stepped
         t["infeasible"] += ~res.feasible & stepped
         t["fallbacks"] += res.fallback & stepped
+        if self.safety_filter.backend is not None:  # the analytic path never fails
+            failed = np.char.startswith(res.status.astype(str), "failed")
+            t["solver_failures"] += failed & stepped
         t["sum_abs"] += np.where(stepped, abs_corr, 0.0)
         t["max_abs"] = np.where(stepped, np.maximum(t["max_abs"], abs_corr), t["max_abs"])
         t["violations"] += (z_next < self.params.a0) & stepped

@@ -21,7 +21,7 @@ def test_readme_has_exactly_two_setup_commands_and_ci_runs_both_verbatim():
     commands = _setup_commands()
     assert len(commands) == 2
     main_job, tests = commands
-    assert "ncbf-gym reproduce" in main_job and "pytest" in tests
+    assert "ncbf-gym benchmark" in main_job and "pytest" in tests
     ci = (ROOT / ".ci" / "run").read_text().splitlines()
     assert main_job in ci and tests in ci
 

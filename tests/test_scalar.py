@@ -82,3 +82,20 @@ def test_filter_pickles_and_keeps_its_lean_path():
     for args in [(20.0, 30.0, 10.0, 5000.0), (0.0, 5.0, 0.0, -100.0), (40.0, 12.0, 0.0, 0.0)]:
         a, b = clone.certify(*args), flt.certify(*args)
         assert (a.u, a.active, a.feasible) == (b.u, b.active, b.feasible)
+
+
+@pytest.mark.parametrize(("barrier", "guard", "clf"), CONFIGS)
+def test_small_batches_take_the_scalar_loop_and_equal_the_reference(barrier, guard, clf):
+    flt = SafetyFilter(barrier=barrier, guard=guard, clf=clf, params=PARAMS)
+    states = _states(200, seed=300 + CONFIGS.index((barrier, guard, clf)))
+    for size in (1, 2, 7, 24):
+        for start in range(0, 200 - size, 37):
+            v, z, vl, u = (np.ascontiguousarray(c) for c in states[start : start + size].T)
+            lean = flt.certify(v, z, vl, u)
+            ref = flt._certify_reference(v, z, vl, u)
+            for name in (*FIELDS, "u_ref"):
+                got, want = getattr(lean, name), getattr(ref, name)
+                assert got.dtype == want.dtype and got.shape == want.shape, name
+                np.testing.assert_array_equal(got, want, err_msg=name)
+    two_d = flt.certify(states[:6, 0].reshape(2, 3), 50.0, 10.0, 0.0)
+    assert two_d.u.shape == (2, 3) and two_d.active.shape == (2, 3)

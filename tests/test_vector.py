@@ -8,6 +8,7 @@ import pytest
 
 import ncbf_gym  # noqa: F401  (registers the ids)
 from ncbf_gym import ConfigError, InputError
+from ncbf_gym.envs import vector as vector_module
 from ncbf_gym.envs.vector import ACCVectorEnv
 from ncbf_gym.registration import ACC_HOCBF_ID, ACC_ID, ACC_NCBF_ID
 from ncbf_gym.wrappers import EPISODE_KEYS, STEP_KEYS, VectorSafetyFilterWrapper
@@ -51,6 +52,12 @@ def _compare(n: int, lead, steps: int, seed: int, **kw) -> int:
 def test_equals_sync_vector_env_of_acc_env_bit_for_bit(lead):
     ends = _compare(6, lead, steps=700, seed=3)
     assert ends >= 6  # collisions and truncations at 300 steps, then autoreset
+
+
+def test_batched_dynamics_above_the_scalar_loop_equal_sync_bit_for_bit():
+    assert 40 > vector_module._SCALAR_LOOP  # one batched dynamics call per step
+    ends = _compare(40, "random", steps=320, seed=5)
+    assert ends >= 40
 
 
 def test_per_env_lead_profiles_and_custom_horizon():
@@ -204,3 +211,40 @@ def test_vector_filter_rejects_what_does_not_fit():
     venv.reset(seed=0)
     with pytest.raises(InputError, match=r"environments \[0\] are not finite"):
         venv.step(np.array([[np.inf], [0.0]]))
+
+
+# ---------------------------------------------------------------------- Gymnasium's checks
+@pytest.mark.parametrize("env_id", [ACC_ID, ACC_NCBF_ID])
+def test_gymnasium_vector_conventions(env_id):
+    # Gymnasium 1.x has no check_env for vector envs; these are the checks make_vec and
+    # its vector wrappers rely on: metadata, spaces, seeding, info masks, no warnings.
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        venv = gym.make_vec(env_id, num_envs=3, lead="random")
+        obs1, info = venv.reset(seed=42)
+    assert venv.metadata["autoreset_mode"] == gym.vector.AutoresetMode.NEXT_STEP
+    assert venv.observation_space.contains(obs1)
+    assert venv.single_observation_space.contains(obs1[0])
+    obs2, _ = venv.reset(seed=42)
+    np.testing.assert_array_equal(obs1, obs2)
+    assert np.all(info["_t"]) and info["t"].shape == (3,)
+    venv.action_space.seed(0)
+    for _ in range(320):
+        obs, reward, term, trunc, info = venv.step(venv.action_space.sample())
+        assert venv.observation_space.contains(obs)
+        assert reward.dtype == np.float64 and term.dtype == np.bool_ and trunc.dtype == np.bool_
+        for key, value in info.items():
+            if not key.startswith("_"):
+                assert value.shape == (3,) and info["_" + key].dtype == np.bool_, key
+    stats = gym.wrappers.vector.RecordEpisodeStatistics(gym.make_vec(env_id, num_envs=3))
+    stats.reset(seed=0)
+    episodes = 0
+    for _ in range(301):
+        *_, info = stats.step(np.ones((3, 1), np.float32))
+        if "episode" in info:
+            episodes += int(info["_episode"].sum())
+            assert np.all(info["episode"]["l"][info["_episode"]] <= 300)
+    # Full throttle: unfiltered, episodes end in collisions; filtered, all three run 300 steps.
+    assert episodes == 3 if env_id == ACC_NCBF_ID else episodes > 3

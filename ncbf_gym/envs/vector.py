@@ -33,6 +33,8 @@ __all__ = ["ACCVectorEnv"]
 
 _CHUNK = 1000
 """Table length [steps] when there is no ``max_episode_steps``; tables grow by doubling."""
+_SCALAR_LOOP = 32
+"""Up to this many envs, a Python loop of the lean scalar step beats one batched call."""
 
 
 class ACCVectorEnv(VectorEnv):
@@ -249,6 +251,28 @@ class ACCVectorEnv(VectorEnv):
         self._ready = True
         return self._obs(), {"t": np.zeros(n), "_t": np.ones(n, dtype=bool)}
 
+    def reset_envs(self, mask: np.ndarray, seeds: Sequence[int | None] | None = None) -> np.ndarray:
+        """Reset the environments of ``mask`` now (same-step autoreset, e.g. for SB3).
+
+        Args:
+            mask: Boolean array of shape ``(num_envs,)``: which environments to reset.
+            seeds: One seed (or None) per reset environment, in index order.
+
+        Returns:
+            The observations of every environment after the resets, ``(num_envs, 3)``.
+        """
+        self._check_ready("reset_envs()")
+        mask = np.asarray(mask, dtype=bool)
+        if mask.shape != (self.num_envs,):
+            raise InputError(f"mask has shape {mask.shape}: expected ({self.num_envs},)")
+        idx = np.flatnonzero(mask)
+        seeds = [None] * idx.size if seeds is None else list(seeds)
+        if len(seeds) != idx.size:
+            raise InputError(f"reset_envs got {len(seeds)} seeds for {idx.size} environments")
+        self._reset_envs(idx, seeds, {})
+        self._autoreset[idx] = False
+        return self._obs()
+
     def step(
         self, actions: Any
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
@@ -278,7 +302,22 @@ class ACCVectorEnv(VectorEnv):
             self._grow()
         k_lead = np.minimum(k, self._length - 1)
         lead_d = self._lead_d[self._rows, k_lead]
-        v1, z1, _ = dynamics.step(self._v, self._z, self._vl, u, p, lead_distance=lead_d)
+        if n <= _SCALAR_LOOP:  # few envs: the lean scalar step per env (bit for bit the same)
+            steps = [
+                dynamics.step(*args, p, lead_distance=d)
+                for *args, d in zip(
+                    self._v.tolist(),
+                    self._z.tolist(),
+                    self._vl.tolist(),
+                    u.tolist(),
+                    lead_d.tolist(),
+                    strict=True,
+                )
+            ]
+            v1 = np.array([s[0] for s in steps])
+            z1 = np.array([s[1] for s in steps])
+        else:
+            v1, z1, _ = dynamics.step(self._v, self._z, self._vl, u, p, lead_distance=lead_d)
         k1 = k + 1
         vl1 = self._lead_v[self._rows, np.minimum(k1, self._length)]
         e = (v1 - p.vT) / self._v_scale

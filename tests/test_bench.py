@@ -1,0 +1,74 @@
+"""ncbf-gym bench: every figure is measured, the ratios come from the same run."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import pytest
+
+from ncbf_gym import ConfigError
+from ncbf_gym.bench import GOALS, BenchConfig, run_bench, write_bench
+from ncbf_gym.cli import main
+
+TINY = BenchConfig(
+    repeats=2,
+    states=20,
+    env_steps=60,
+    vector_sizes=(1, 64),
+    vector_env_steps=640,
+    sync_envs=4,
+    ppo_timesteps=128,
+)
+
+
+@pytest.fixture(scope="module")
+def result():
+    return run_bench(TINY, backends=["proxsuite", "daqp", "proxqp"])
+
+
+def test_every_figure_is_a_median_within_its_range(result):
+    assert set(result["backends"]) == {"analytic", "proxsuite", "daqp", "proxqp"}
+    for b in result["backends"].values():
+        for key in ("certify_s", "solver_s"):
+            fig = b[key]
+            assert 0.0 < fig["min"] <= fig["median"] <= fig["max"] < 1.0
+    assert result["backends"]["analytic"]["max_abs_error_N"] == 0.0  # it is the reference
+    assert result["backends"]["daqp"]["max_abs_error_N"] < 1e-3
+    expected = {"scalar", "sync", "sync+filter", "vector[1]", "vector+filter[64]"}
+    assert expected <= set(result["envs"])
+    assert "scalar+filter[proxsuite]" in result["envs"]
+    for e in result["envs"].values():
+        rate = e["env_steps_per_s"]
+        assert 0.0 < rate["min"] <= rate["median"] <= rate["max"]
+        assert rate["median"] == pytest.approx(1.0 / e["step_s"]["median"])
+    assert set(result["ppo"]) >= {"ppo", "ppo+filter", "ppo[vector]", "ppo[vector]+filter"}
+
+
+def test_ratios_are_computed_from_this_run(result):
+    envs = result["envs"]
+    r = result["ratios"]
+    assert set(GOALS) <= set(r)
+    want = envs["scalar+filter[analytic]"]["step_s"]["median"] / envs["scalar"]["step_s"]["median"]
+    assert r["scalar_filter_overhead"] == pytest.approx(want)
+    assert r["vector_filter_overhead"] == pytest.approx(
+        envs["vector+filter[64]"]["step_s"]["median"] / envs["vector[64]"]["step_s"]["median"]
+    )
+    for name, goal in result["goals"].items():
+        assert goal["verdict"] in {"met", "missed"}, name
+        assert math.isfinite(r[name])
+
+
+def test_report_files(result, tmp_path):
+    paths = write_bench(result, tmp_path)
+    assert json.loads(paths["json"].read_text())["ratios"] == result["ratios"]
+    text = paths["markdown"].read_text()
+    assert "| analytic |" in text and "## Goals" in text and "vector+filter[64]" in text
+
+
+def test_bad_config_and_backend_names(tmp_path):
+    with pytest.raises(ConfigError, match=r"BenchConfig.repeats=0"):
+        BenchConfig(repeats=0)
+    with pytest.raises(ConfigError, match=r"unknown backend\(s\) \['nope'\]"):
+        run_bench(TINY, backends=["nope"])
+    assert main(["bench", "--backends", "nope", "--out", str(tmp_path)]) == 2
