@@ -42,7 +42,7 @@ logger = logging.getLogger(__name__)
 GOALS = {
     "scalar_filter_overhead": ("<=", 1.3, "scalar env + analytic filter / scalar env step"),
     "analytic_vs_proxqp": (">=", 10.0, "qpsolvers proxqp per call / analytic per call"),
-    "analytic_rel_error_vs_daqp": ("<=", 1e-9, "max |u - u_daqp| / max(1 N, |u_daqp|)"),
+    "analytic_rel_error_vs_daqp": ("<=", 1e-9, "max abs(u - u_daqp) / max(1 N, abs(u_daqp))"),
     "vector_vs_sync": (">=", 100.0, "ACCVectorEnv + filter (N=16384) / SyncVectorEnv filtered"),
     "vector_filter_overhead": ("<=", 1.5, "ACCVectorEnv + filter / ACCVectorEnv (N=16384)"),
     "ppo_filter_ratio": (

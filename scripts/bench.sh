@@ -1,0 +1,8 @@
+#!/usr/bin/env bash
+# Remakes the speed, soak and solver numbers quoted in README.md and docs/solvers.md
+# (thin calls of the CLI; each writes its JSON and Markdown into its --out directory).
+set -euo pipefail
+cd "$(dirname "$0")/.."
+ncbf-gym bench --out results/bench                                  # README "Speed"
+ncbf-gym bench --soak 1000000 --out results/soak                    # soak + sampled data
+ncbf-gym bench --solver-table --table-states 10000 --out results/solver_table
