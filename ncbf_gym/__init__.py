@@ -4,6 +4,7 @@ The paper's NCBF-CLF-QP (Yang et al.) as a batched, exact safety filter, with ba
 """
 
 from ncbf_gym.envs.acc import ACCEnv
+from ncbf_gym.envs.vector import ACCVectorEnv
 from ncbf_gym.errors import (
     ConfigError,
     InputError,
@@ -14,7 +15,7 @@ from ncbf_gym.errors import (
 from ncbf_gym.filter import FilterResult, SafetyFilter
 from ncbf_gym.params import ACCParams
 from ncbf_gym.registration import register_envs
-from ncbf_gym.wrappers import SafetyFilterWrapper
+from ncbf_gym.wrappers import FilteredEnv, SafetyFilterWrapper, VectorSafetyFilterWrapper
 
 register_envs()
 
@@ -23,7 +24,10 @@ __version__ = "0.1.0"
 __all__ = [
     "ACCParams",
     "ACCEnv",
+    "ACCVectorEnv",
     "SafetyFilterWrapper",
+    "VectorSafetyFilterWrapper",
+    "FilteredEnv",
     "SafetyFilter",
     "FilterResult",
     "NCBFError",

@@ -60,3 +60,20 @@ def test_ppo_trains_on_the_batched_filtered_env():
 def test_needs_a_vector_env_that_resets_single_envs():
     with pytest.raises(ConfigError, match="reset_envs"):
         SB3VecEnv(gym.make_vec(ACC_ID, num_envs=2, vectorization_mode="sync"))
+
+
+def test_public_names_of_design_section_4():
+    import ncbf_gym
+
+    for name in (
+        "ACCEnv",
+        "ACCVectorEnv",
+        "SafetyFilterWrapper",
+        "VectorSafetyFilterWrapper",
+        "SafetyFilter",
+        "ACCParams",
+        "FilterResult",
+    ):
+        assert name in ncbf_gym.__all__ and hasattr(ncbf_gym, name), name
+    venv = ncbf_gym.VectorSafetyFilterWrapper(ncbf_gym.ACCVectorEnv(4))  # the sb3 example
+    assert isinstance(SB3VecEnv(venv).reset(), np.ndarray)

@@ -16,7 +16,7 @@ from ncbf_gym.errors import ConfigError, InputError
 from ncbf_gym.lead import LeadProfile, make_lead
 from ncbf_gym.params import ACCParams
 
-__all__ = ["ACCEnv", "top_speed", "check_v0", "check_z0"]
+__all__ = ["ACCEnv", "ACCInterface", "top_speed", "check_v0", "check_z0"]
 
 
 def top_speed(params: ACCParams) -> float:
@@ -61,7 +61,34 @@ def check_z0(z0: object, gap_range: float, err: type[Exception]) -> float:
     return x
 
 
-class ACCEnv(gym.Env):
+class ACCInterface:
+    """What a safety filter reads of an ACC environment, shared by ``ACCEnv`` and
+    ``ACCHighwayEnv``: the action-force map and the state ``acc_state``.
+
+    The class using it sets ``force_map`` (:class:`~ncbf_gym.actions.ForceMap`) and keeps
+    ``_state = (v, z, v_lead)`` (``None`` before the first reset).
+    """
+
+    force_map: ForceMap
+    _state: tuple[float, float, float] | None = None
+
+    def action_to_force(self, action: float) -> float:
+        """Traction force [N] of an action in ``[-1, 1]`` (linear, no clipping)."""
+        return self.force_map.force(float(action))
+
+    def force_to_action(self, u: float) -> float:
+        """Action of a traction force [N] (the inverse of :meth:`action_to_force`)."""
+        return self.force_map.action(float(u))
+
+    @property
+    def acc_state(self) -> tuple[float, float, float]:
+        """``(v [m/s], z [m], v_lead [m/s])`` now, as floats: what a safety filter reads."""
+        if self._state is None:
+            raise ResetNeeded(f"{type(self).__name__}.acc_state is undefined before reset()")
+        return self._state
+
+
+class ACCEnv(ACCInterface, gym.Env):
     """Adaptive cruise control: the ego follows a lead vehicle on a straight lane.
 
     The longitudinal model of the paper (Yang et al., eqs. 25-26), integrated exactly as
@@ -205,23 +232,7 @@ class ACCEnv(gym.Env):
     def _check_z0(self, z0: object, err: type[Exception]) -> float:
         return check_z0(z0, self.gap_range, err)
 
-    # ------------------------------------------------------------------ action map
-    def action_to_force(self, action: float) -> float:
-        """Traction force [N] of an action in ``[-1, 1]`` (linear, no clipping)."""
-        return self.force_map.force(float(action))
-
-    def force_to_action(self, u: float) -> float:
-        """Action of a traction force [N] (the inverse of :meth:`action_to_force`)."""
-        return self.force_map.action(float(u))
-
     # ------------------------------------------------------------------ state
-    @property
-    def acc_state(self) -> tuple[float, float, float]:
-        """``(v [m/s], z [m], v_lead [m/s])`` now, as floats: what a safety filter reads."""
-        if self._state is None:
-            raise ResetNeeded("ACCEnv.acc_state is undefined before reset()")
-        return self._state
-
     @property
     def time(self) -> float:
         """Time since the start of the episode [s]."""

@@ -45,7 +45,7 @@ except ImportError as exc:  # pragma: no cover - depends on the installed extras
 
 from ncbf_gym import dynamics
 from ncbf_gym.actions import ForceMap, scalar_action
-from ncbf_gym.envs.acc import ACCEnv, check_v0, check_z0, top_speed
+from ncbf_gym.envs.acc import ACCEnv, ACCInterface, check_v0, check_z0, top_speed
 from ncbf_gym.errors import ConfigError, InputError
 from ncbf_gym.lead import LEAD_PROFILES, LeadProfile, make_lead
 from ncbf_gym.params import ACCParams
@@ -320,7 +320,7 @@ class ForceAction(ContinuousAction):
 
 
 # ---------------------------------------------------------------------- the env
-class ACCHighwayEnv(HighwayEnv):
+class ACCHighwayEnv(ACCInterface, HighwayEnv):
     """Adaptive cruise control in highway-env: the ego follows a lead on one straight lane.
 
     The ego's longitudinal model is the paper's (Yang et al., eqs. 25-26), integrated as in
@@ -701,23 +701,7 @@ class ACCHighwayEnv(HighwayEnv):
         if self.action_space is None or act_space != self.action_space:
             self.action_space = act_space
 
-    # ------------------------------------------------------------------ action map
-    def action_to_force(self, action: float) -> float:
-        """Traction force [N] of an action in ``[-1, 1]`` (linear, no clipping)."""
-        return self.force_map.force(float(action))
-
-    def force_to_action(self, u: float) -> float:
-        """Action of a traction force [N] (the inverse of :meth:`action_to_force`)."""
-        return self.force_map.action(float(u))
-
     # ------------------------------------------------------------------ state
-    @property
-    def acc_state(self) -> tuple[float, float, float]:
-        """``(v [m/s], z [m], v_lead [m/s])`` now, as floats: what a safety filter reads."""
-        if self._state is None:
-            raise ResetNeeded("ACCHighwayEnv.acc_state is undefined before reset()")
-        return self._state
-
     def _lead_speed(self) -> float:
         v = float(self.lead_vehicle.speed)
         if not 0.0 <= v <= self.params.vmax:
