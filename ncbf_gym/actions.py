@@ -71,6 +71,8 @@ class ForceMap:
         a = self._a_mid + (u - self._u_mid) / self._gain
         if not clip:
             return a
+        if type(a) is float:  # the lean path of one force: min(max(a, low), high)
+            return self.low if a < self.low else (self.high if a > self.high else a)
         if isinstance(a, np.ndarray):
             return np.minimum(np.maximum(a, self.low), self.high)
         return min(max(a, self.low), self.high)
@@ -87,8 +89,10 @@ def scalar_action(action: Any, expected: str = "a number in [-1, 1]") -> float:
         InputError: The action is not numeric, has more than one element, or is NaN or
             infinite.
     """
-    if type(action) is float:  # the lean path of an already-scalar action
+    if type(action) is float:  # the lean paths: an already-scalar action,
         a = action
+    elif type(action) is np.ndarray and action.size == 1 and action.dtype.kind == "f":
+        a = float(action.item())  # or one float element (float32 -> float64 is exact)
     else:
         try:
             arr = np.asarray(action, dtype=np.float64)

@@ -1,9 +1,11 @@
 """``ncbf-gym bench``: the speed of the filter backends, the environments and PPO.
 
 Every figure is a median over repeats with the min-max range of this process's CPU time
-(steadier than wall time when other processes share the machine), and every ratio of
-the speed goals is computed from figures of the same run. Written as ``bench.json`` and
-``bench.md``.
+(steadier than wall time when other processes share the machine). The figures that a
+speed goal compares are measured in turns (filtered, unfiltered, filtered, ...), and the
+goal's ratio is the median over the repeats of the ratio of the two samples taken in the
+same turn (:func:`paired_ratio`): the speed of a shared machine drifts between seconds,
+and a pair of samples sees the same drift. Written as ``bench.json`` and ``bench.md``.
 
 Measured:
 
@@ -35,7 +37,7 @@ import numpy as np
 
 from ncbf_gym.errors import ConfigError
 
-__all__ = ["BenchConfig", "run_bench", "write_bench", "GOALS"]
+__all__ = ["BenchConfig", "run_bench", "write_bench", "paired_ratio", "GOALS"]
 
 logger = logging.getLogger(__name__)
 
@@ -124,6 +126,28 @@ def _rate_of(seconds_per_unit: dict[str, float]) -> dict[str, float]:
         "min": 1.0 / seconds_per_unit["max"],
         "max": 1.0 / seconds_per_unit["min"],
     }
+
+
+def _interleaved(measure: dict[str, Callable[[], float]], repeats: int) -> dict[str, list[float]]:
+    """``repeats`` samples of each measurement, taken in turns (a, b, a, b, ...), so that
+    the figures a ratio compares see the same state of a shared machine."""
+    samples: dict[str, list[float]] = {key: [] for key in measure}
+    for _ in range(repeats):
+        for key, fn in measure.items():
+            samples[key].append(fn())
+    return samples
+
+
+def _figure(samples: list[float], **extra: Any) -> dict[str, Any]:
+    """Seconds per env-step: median, range, the samples and the rate."""
+    step_s = _stats(samples)
+    return {"step_s": step_s, "samples_s": samples, **extra, "env_steps_per_s": _rate_of(step_s)}
+
+
+def paired_ratio(num: dict[str, Any], den: dict[str, Any]) -> float:
+    """Median over repeats of ``num / den`` of the samples taken in the same turn."""
+    pairs = zip(num["samples_s"], den["samples_s"], strict=True)
+    return float(np.median([a / b for a, b in pairs]))
 
 
 def _states(n: int, seed: int = 0) -> np.ndarray:
@@ -247,48 +271,55 @@ def bench_envs(cfg: BenchConfig, backends: list[str]) -> dict[str, dict[str, Any
     from ncbf_gym.registration import ACC_ID, ACC_NCBF_ID
     from ncbf_gym.wrappers import SafetyFilterWrapper, VectorSafetyFilterWrapper
 
-    out: dict[str, dict[str, Any]] = {}
-
-    def add(key: str, make: Callable[[], Any], drive: Callable[[Any], float], **extra) -> None:
-        env = make()
-        out[key] = {"step_s": _repeat(lambda: drive(env), cfg.repeats), **extra}
-        out[key]["env_steps_per_s"] = _rate_of(out[key]["step_s"])
-        logger.info("%s: %.3g env-steps/s", key, out[key]["env_steps_per_s"]["median"])
-        env.close()
-
-    add("scalar", ACCEnv, lambda e: _drive_scalar(e, cfg.env_steps), n=1)
-    for name in backends:
-        steps = cfg.env_steps if name == "analytic" else max(100, cfg.env_steps // 10)
-        add(
-            f"scalar+filter[{name}]",
-            lambda name=name: SafetyFilterWrapper(ACCEnv(), solver=name),
-            lambda e, steps=steps: _drive_scalar(e, steps),
-            n=1,
-        )
     m = cfg.sync_envs
     sync_steps = max(2 * m, cfg.env_steps * 4)
-    add(
-        "sync",
-        lambda: gym.make_vec(ACC_ID, num_envs=m, vectorization_mode="sync"),
-        lambda e: _drive_vector(e, sync_steps),
-        n=m,
-    )
-    add(
-        "sync+filter",
-        lambda: gym.make_vec(ACC_NCBF_ID, num_envs=m, vectorization_mode="sync"),
-        lambda e: _drive_vector(e, sync_steps),
-        n=m,
-    )
-    for n in cfg.vector_sizes:
-        steps = max(cfg.vector_env_steps, 3 * n)
-        drive = functools.partial(_drive_vector, env_steps=steps)
-        add(f"vector[{n}]", lambda n=n: ACCVectorEnv(n), drive, n=n)
-        add(
-            f"vector+filter[{n}]",
-            lambda n=n: VectorSafetyFilterWrapper(ACCVectorEnv(n)),
-            drive,
-            n=n,
+    scalar: dict[str, tuple[Callable[[], Any], Callable[[Any], float], int]] = {
+        "scalar": (ACCEnv, lambda e: _drive_scalar(e, cfg.env_steps), 1)
+    }
+    for name in backends:
+        steps = cfg.env_steps if name == "analytic" else max(100, cfg.env_steps // 10)
+        scalar[f"scalar+filter[{name}]"] = (
+            lambda name=name: SafetyFilterWrapper(ACCEnv(), solver=name),
+            lambda e, steps=steps: _drive_scalar(e, steps),
+            1,
         )
+    groups = [
+        scalar,
+        {
+            "sync": (
+                lambda: gym.make_vec(ACC_ID, num_envs=m, vectorization_mode="sync"),
+                lambda e: _drive_vector(e, sync_steps),
+                m,
+            ),
+            "sync+filter": (
+                lambda: gym.make_vec(ACC_NCBF_ID, num_envs=m, vectorization_mode="sync"),
+                lambda e: _drive_vector(e, sync_steps),
+                m,
+            ),
+        },
+    ]
+    for n in cfg.vector_sizes:
+        drive = functools.partial(_drive_vector, env_steps=max(cfg.vector_env_steps, 3 * n))
+        groups.append(
+            {
+                f"vector[{n}]": (lambda n=n: ACCVectorEnv(n), drive, n),
+                f"vector+filter[{n}]": (
+                    lambda n=n: VectorSafetyFilterWrapper(ACCVectorEnv(n)),
+                    drive,
+                    n,
+                ),
+            }
+        )
+    out: dict[str, dict[str, Any]] = {}
+    for group in groups:
+        envs = {key: make() for key, (make, _, _) in group.items()}
+        samples = _interleaved(
+            {key: functools.partial(group[key][1], env) for key, env in envs.items()}, cfg.repeats
+        )
+        for key, env in envs.items():
+            out[key] = _figure(samples[key], n=group[key][2])
+            logger.info("%s: %.3g env-steps/s", key, out[key]["env_steps_per_s"]["median"])
+            env.close()
     return out
 
 
@@ -319,25 +350,22 @@ def bench_ppo(cfg: BenchConfig) -> dict[str, Any]:
         "ppo[vector]": lambda: SB3VecEnv(ACCVectorEnv(16)),
         "ppo[vector]+filter": lambda: SB3VecEnv(VectorSafetyFilterWrapper(ACCVectorEnv(16))),
     }
-    for key, make in makers.items():
-        rollout = n_steps if "vector" not in key else max(1, n_steps // 16)
 
-        def run(make=make, rollout=rollout) -> float:
-            model = PPO(
-                "MlpPolicy",
-                make(),
-                n_steps=rollout,
-                batch_size=64,
-                seed=0,
-                device="cpu",
-                verbose=0,
-            )
-            t0 = _clock()
-            model.learn(total_timesteps=cfg.ppo_timesteps)
-            return (_clock() - t0) / cfg.ppo_timesteps
+    def run(make: Callable[[], Any], rollout: int) -> float:
+        model = PPO(
+            "MlpPolicy", make(), n_steps=rollout, batch_size=64, seed=0, device="cpu", verbose=0
+        )
+        t0 = _clock()
+        model.learn(total_timesteps=cfg.ppo_timesteps)
+        return (_clock() - t0) / cfg.ppo_timesteps
 
-        out[key] = {"step_s": _repeat(run, max(1, min(cfg.repeats, 3)))}
-        out[key]["env_steps_per_s"] = _rate_of(out[key]["step_s"])
+    measure = {
+        key: functools.partial(run, make, n_steps if "vector" not in key else max(1, n_steps // 16))
+        for key, make in makers.items()
+    }
+    samples = _interleaved(measure, max(1, min(cfg.repeats, 3)))
+    for key in makers:
+        out[key] = _figure(samples[key])
         logger.info("%s: %.0f env-steps/s", key, out[key]["env_steps_per_s"]["median"])
     return out
 
@@ -349,11 +377,13 @@ def _ratios(backends: dict, envs: dict, ppo: dict) -> dict[str, float | None]:
 
     big = max(int(k[len("vector[") : -1]) for k in envs if k.startswith("vector["))
     ratios: dict[str, float | None] = {
-        "scalar_filter_overhead": med(envs["scalar+filter[analytic]"]) / med(envs["scalar"]),
+        "scalar_filter_overhead": paired_ratio(envs["scalar+filter[analytic]"], envs["scalar"]),
         "analytic_vs_proxqp": None,
         "analytic_rel_error_vs_daqp": None,
         "vector_vs_sync": med(envs["sync+filter"]) / med(envs[f"vector+filter[{big}]"]),
-        "vector_filter_overhead": med(envs[f"vector+filter[{big}]"]) / med(envs[f"vector[{big}]"]),
+        "vector_filter_overhead": paired_ratio(
+            envs[f"vector+filter[{big}]"], envs[f"vector[{big}]"]
+        ),
         "ppo_filter_ratio": None,
     }
     if "proxqp" in backends:
@@ -363,8 +393,8 @@ def _ratios(backends: dict, envs: dict, ppo: dict) -> dict[str, float | None]:
     if "daqp" in backends:
         ratios["analytic_rel_error_vs_daqp"] = backends["daqp"]["max_rel_error"]
     if "ppo" in ppo:
-        ratios["ppo_filter_ratio"] = med(ppo["ppo[vector]"]) / med(ppo["ppo[vector]+filter"])
-        ratios["ppo_filter_ratio_single_env"] = med(ppo["ppo"]) / med(ppo["ppo+filter"])
+        ratios["ppo_filter_ratio"] = paired_ratio(ppo["ppo[vector]"], ppo["ppo[vector]+filter"])
+        ratios["ppo_filter_ratio_single_env"] = paired_ratio(ppo["ppo"], ppo["ppo+filter"])
     return ratios
 
 
@@ -454,7 +484,8 @@ def markdown(result: dict) -> str:
         "",
         f"Machine: {m['platform']}, {m['cpus']} CPUs, Python {m['python']}, numpy {m['numpy']}. "
         f"CPU time of the process, medians (min-max) over {cfg['repeats']} repeats; the run "
-        f"took {result['seconds']:.0f} s of wall time.",
+        f"took {result['seconds']:.0f} s of wall time. The measurements a goal compares ran "
+        "in turns; a goal's ratio is the median of the ratios of the samples of each turn.",
         "",
         "## Filter backends (NCBF + braking guard + CLF, one state per call)",
         "",

@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -223,6 +224,19 @@ class SafetyFilter:
         """The paper's reference input ``u_ref = Fr(v)`` [N] (eq. 35)."""
         return resistance(v, self.params)
 
+    def scalar_solver(self) -> Callable[[float, float, float, float], scalar.ScalarSolution] | None:
+        """The lean exact solver of one state, or ``None`` with a numeric backend.
+
+        ``solve(v, z, v_lead, u_ref)`` takes finite floats with ``v, v_lead >= 0`` (the
+        caller must check them; the solver does not) and returns the tuple ``(u,
+        feasible, slack, barrier, guard, active)``
+        (:data:`~ncbf_gym.scalar.ScalarSolution`): the same numbers as :meth:`certify`
+        on those floats, whose ``status`` is ``"optimal"`` where ``feasible``, else
+        ``"infeasible"`` with the fallback applied. A wrapper certifying one state per
+        step calls it to skip the checks and the :class:`FilterResult`.
+        """
+        return self._scalar_solve if self.backend is None else None
+
     # ------------------------------------------------------------------ certify
     def certify(self, v, z, v_lead, u_ref) -> FilterResult:
         """Project reference inputs onto the safe, input-limited set.
@@ -253,6 +267,18 @@ class SafetyFilter:
             and math.isfinite(v + z + v_lead + u_ref)
         ):
             return self._certify_scalar(float(v), float(z), float(v_lead), float(u_ref))
+        if (
+            type(v) is np.ndarray
+            and type(z) is np.ndarray
+            and type(v_lead) is np.ndarray
+            and type(u_ref) is np.ndarray
+            and v.dtype == z.dtype == v_lead.dtype == u_ref.dtype == np.float64
+            and v.ndim >= 1
+            and v.shape == z.shape == v_lead.shape == u_ref.shape
+            and np.isfinite(np.concatenate((v, z, v_lead, u_ref), axis=None)).all()
+            and np.minimum(v, v_lead).min() >= 0.0
+        ):  # the lean path of float64 arrays of one shape, valid (a vector env's states)
+            return self._certify(v, z, v_lead, u_ref)
         arrays = {
             "v": nonnegative_array("v", v),
             "z": finite_array("z", z),
@@ -267,21 +293,21 @@ class SafetyFilter:
     def _certify_scalar(self, v: float, z: float, v_lead: float, u_ref: float) -> FilterResult:
         """The lean path of one state with the analytic backend (:mod:`ncbf_gym.scalar`)."""
         t0 = time.perf_counter()
-        sol = self._scalar_solve(v, z, v_lead, u_ref)
+        u, feasible, slack, barrier, guard, active = self._scalar_solve(v, z, v_lead, u_ref)
         solve_time = time.perf_counter() - t0
-        correction = sol.u - u_ref
+        correction = u - u_ref
         return FilterResult(
-            u=sol.u,
+            u=u,
             u_ref=u_ref,
-            feasible=sol.feasible,
+            feasible=feasible,
             intervened=abs(correction) > INTERVENTION_TOL,
             correction=correction,
-            slack=sol.slack,
-            barrier=sol.barrier,
-            guard=sol.guard,
-            active=sol.active,
-            status="optimal" if sol.feasible else "infeasible",
-            fallback=not sol.feasible,
+            slack=slack,
+            barrier=barrier,
+            guard=guard,
+            active=active,
+            status="optimal" if feasible else "infeasible",
+            fallback=not feasible,
             solve_time=solve_time,
         )
 
@@ -289,24 +315,24 @@ class SafetyFilter:
         if self.backend is not None:
             return self._certify_reference(v, z, v_lead, u_ref)
         t0 = time.perf_counter()
-        if v.size <= _SCALAR_LOOP:  # a few states: the lean scalar solver per state
-            sols = [
-                self._scalar_solve(*args)
-                for args in zip(
-                    v.ravel().tolist(),
-                    z.ravel().tolist(),
-                    v_lead.ravel().tolist(),
-                    u_ref.ravel().tolist(),
-                    strict=True,
-                )
-            ]
+        if 0 < v.size <= _SCALAR_LOOP:  # a few states: the lean scalar solver per state
+            sols = map(
+                self._scalar_solve,
+                v.ravel().tolist(),
+                z.ravel().tolist(),
+                v_lead.ravel().tolist(),
+                u_ref.ravel().tolist(),
+            )
+            u, feasible, slack, barrier, guard, active = zip(*sols, strict=True)
+            feasible = np.array(feasible).reshape(v.shape)
             sol = scalar.BatchSolution(
-                *(np.array([s[k] for s in sols]).reshape(v.shape) for k in range(3)),
-                *(np.array([s[k] for s in sols]).reshape(v.shape) for k in range(3, 5)),
-                np.array([s.active for s in sols], dtype=object).reshape(v.shape),
-                np.array(
-                    ["optimal" if s.feasible else "infeasible" for s in sols], dtype=object
-                ).reshape(v.shape),
+                np.array(u).reshape(v.shape),
+                feasible,
+                np.array(slack).reshape(v.shape),
+                np.array(barrier).reshape(v.shape),
+                np.array(guard).reshape(v.shape),
+                np.array(active, dtype=object).reshape(v.shape),
+                scalar.STATUS[feasible * 1],
             )
         else:
             sol = scalar.solve_batch(self._scalar_config, v, z, v_lead, u_ref)

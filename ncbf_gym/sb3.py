@@ -81,19 +81,27 @@ class SB3VecEnv(VecEnv):
     def _infos(self, info: dict, terminated: np.ndarray, truncated: np.ndarray) -> list[dict]:
         """Per-environment dicts of Python scalars from Gymnasium's vector ``info``."""
         n = self.num_envs
-        infos: list[dict[str, Any]] = [{} for _ in range(n)]
+        everywhere, masked = [], []  # keys every environment has; the others
+        full: dict[int, bool] = {}  # mask.all() by mask object: keys often share a mask
         for key, values in info.items():
-            if key.startswith("_"):
+            if key[0] == "_":
                 continue
             mask = info.get("_" + key)
-            listed = values.tolist()
-            present = mask.tolist() if mask is not None else [True] * n
+            if mask is not None and id(mask) not in full:
+                full[id(mask)] = bool(mask.all())
+            if mask is None or full[id(mask)]:
+                everywhere.append((key, values.tolist()))
+            else:
+                masked.append((key, values.tolist(), mask.tolist()))
+        keys = [key for key, _ in everywhere]
+        keys.append("TimeLimit.truncated")
+        columns = [listed for _, listed in everywhere]
+        columns.append((truncated & ~terminated).tolist())
+        infos = [dict(zip(keys, row, strict=True)) for row in zip(*columns, strict=True)]
+        for key, listed, present in masked:
             for i in range(n):
                 if present[i]:
                     infos[i][key] = listed[i]
-        limited = (truncated & ~terminated).tolist()
-        for i in range(n):
-            infos[i]["TimeLimit.truncated"] = limited[i]
         return infos
 
     def close(self) -> None:

@@ -55,15 +55,10 @@ class ScalarConfig(NamedTuple):
     params: ACCParams
 
 
-class ScalarSolution(NamedTuple):
-    """One certified input: the fields of :class:`~ncbf_gym.filter.FilterResult`."""
-
-    u: float
-    feasible: bool
-    slack: float
-    barrier: float
-    guard: float
-    active: str
+ScalarSolution = tuple[float, bool, float, float, float, str]
+"""One certified input, ``(u, feasible, slack, barrier, guard, active)``: those fields of
+:class:`~ncbf_gym.filter.FilterResult`, as a plain tuple (a ``NamedTuple`` would cost
+the solver a fifth of its time to build)."""
 
 
 def _barrier(cfg: ScalarConfig, v: float, z: float, vl: float, fv: float, fz: float):
@@ -116,6 +111,17 @@ def _clamp(a_star: float, a_ref: float, lo: float, hi: float, lo_lab: str, hi_la
     return a, ("clf" if a_star != a_ref else "none")
 
 
+def _infeasible(rows, a_star, a_ref, in_lo, in_hi):
+    """The fallback of an empty feasible interval (:func:`ncbf_gym.qp.solve_analytic`):
+    the input limits and the safety rows alone, else the rows' closest bound, clipped."""
+    lo2, hi2, lo2_lab, hi2_lab = _interval(in_lo, in_hi, "input", "input", rows)
+    if lo2 <= hi2:
+        return _clamp(a_star, a_ref, lo2, hi2, lo2_lab, hi2_lab)
+    lo3, hi3, _, _ = _interval(-_INF, _INF, "none", "none", rows)
+    target = (hi3 if hi3 < in_lo else lo3) if lo3 <= hi3 else hi3
+    return min(max(target, in_lo), in_hi), "input"
+
+
 def make_solver(cfg: ScalarConfig) -> Callable[[float, float, float, float], ScalarSolution]:
     """The scalar solver of ``cfg``: ``solve(v, z, vl, u_ref) -> ScalarSolution``.
 
@@ -123,7 +129,9 @@ def make_solver(cfg: ScalarConfig) -> Callable[[float, float, float, float], Sca
     [m/s, m, m/s]; the arguments must be finite floats with ``v, vl >= 0`` (the caller
     checks). The result and the fallback of an infeasible QP are those of
     :func:`ncbf_gym.qp.solve_analytic`. The parameters are bound once, as closure
-    constants, so that a call is a few dozen float operations.
+    constants, and the two safety rows (barrier, guard) are narrowed inline, so that a
+    call is a few dozen float operations with no inner calls (the rare infeasible QP
+    takes the general helpers).
     """
     p = cfg.params
     M, r0, r1, r2, a0 = p.M, p.r0, p.r1, p.r2, p.a0
@@ -131,19 +139,42 @@ def make_solver(cfg: ScalarConfig) -> Callable[[float, float, float, float], Sca
     two_brake = 2.0 * brake
     in_lo, in_hi = -p.cd * p.g, p.ca * p.g
     vmin, vmax, vT, chi3, pp = p.vmin, p.vmax, p.vT, p.chi3, p.p
-    kind, k_barrier, k_guard = cfg.barrier, cfg.barrier_gain, cfg.guard_gain
-    use_guard, use_clf = cfg.guard, cfg.clf
+    d1, d2 = p.d
+    r_off, margin = p.r, p.Delta
+    hocbf_lg = -1.0 / p.M
+    p1, t_h = cfg.hocbf_p1, cfg.headway_time
+    k_barrier, k_guard = cfg.barrier_gain, cfg.guard_gain
+    kind = cfg.barrier
+    ncbf, hocbf, headway = kind == "ncbf", kind == "hocbf", kind == "headway"
+    use_barrier, use_guard, use_clf = kind != "none", cfg.guard, cfg.clf
+    exp, sqrt = np.exp, math.sqrt
 
     def solve(v: float, z: float, vl: float, u_ref: float) -> ScalarSolution:
         fr = (r0 if v > 0.0 else (-r0 if v < 0.0 else 0.0)) + r1 * v + r2 * v * v
         fv = -fr / M
         fz = vl - v
-        rows = []
-        if kind == "none":
-            barrier = z - a0
+        # The barrier row c1 a + b1 >= 0 (as _barrier and the reference compute it).
+        if ncbf:
+            theta = z - a0
+            vd, zd = v + d1, z + d2
+            norm = sqrt(vd * vd + zd * zd)
+            den = norm + r_off
+            den2 = den * den
+            e = float(exp(theta / den - margin))
+            d_dz = e * (den - theta * zd / norm) / den2
+            d_dv = -e * theta * vd / (norm * den2)
+            barrier = e - 1.0
+            c1, b1 = d_dv / M * M, d_dv * fv + d_dz * fz + k_barrier * barrier
+        elif hocbf:
+            barrier = (vl - v) + p1 * (z - a0)
+            c1, b1 = hocbf_lg * M, -fv + p1 * fz + k_barrier * barrier
+        elif headway:
+            dv = vl - v
+            barrier = z - t_h * v - dv * dv / two_brake
+            dh = -t_h + dv / brake
+            c1, b1 = dh / M * M, dh * fv + fz + k_barrier * barrier
         else:
-            barrier, lf, lg = _barrier(cfg, v, z, vl, fv, fz)
-            rows.append(("barrier", lg * M, lf + k_barrier * barrier))
+            barrier = z - a0
         if v > vl:
             guard = z - a0 - (v * v - vl * vl) / two_brake
             dh_dv = -v / brake
@@ -152,12 +183,6 @@ def make_solver(cfg: ScalarConfig) -> Callable[[float, float, float, float], Sca
             guard = z - a0 - 0.0 / two_brake
             dh_dv = 0.0
             g_lf = dh_dv * fv + fz - 0.0 * brake
-        if use_guard:
-            rows.append(("guard", dh_dv / M * M, g_lf + k_guard * guard))
-        const_ok = True
-        for _, c, b in rows:
-            if c == 0.0 and b < 0.0:
-                const_ok = False
 
         a_ref = u_ref / M
         fr_a = fr / M
@@ -165,31 +190,62 @@ def make_solver(cfg: ScalarConfig) -> Callable[[float, float, float, float], Sca
         if use_clf:
             err = v - vT
             w = 2.0 * err / M * M
-            e = 2.0 * err * (-fr / M) + chi3 * (err * err)
+            e_clf = 2.0 * err * (-fr / M) + chi3 * (err * err)
             pw = pp * w
-            a_star = (a_ref - pw * e) / (1.0 + pw * w) if w * a_ref + e > 0 else a_ref
+            a_star = (a_ref - pw * e_clf) / (1.0 + pw * w) if w * a_ref + e_clf > 0 else a_ref
         else:
             a_star = a_ref
 
-        # Input and speed rows first, then the safety rows (the batched order of labels).
+        # Input and speed rows first, then the safety rows (the batched order of labels);
+        # the first row that sets a bound keeps its label on ties (numpy.argmax semantics).
         lo, lo_lab = (sp_lo, "speed") if sp_lo > in_lo else (in_lo, "input")
         hi, hi_lab = (sp_hi, "speed") if sp_hi < in_hi else (in_hi, "input")
-        lo, hi, lo_lab, hi_lab = _interval(lo, hi, lo_lab, hi_lab, rows)
+        const_ok = True
+        if use_barrier:
+            if c1 > 0.0:
+                bound = -b1 / c1
+                if bound > lo:
+                    lo, lo_lab = bound, "barrier"
+            elif c1 < 0.0:
+                bound = -b1 / c1
+                if bound < hi:
+                    hi, hi_lab = bound, "barrier"
+            elif b1 < 0.0:
+                const_ok = False
+        if use_guard:
+            c2, b2 = dh_dv / M * M, g_lf + k_guard * guard
+            if c2 > 0.0:
+                bound = -b2 / c2
+                if bound > lo:
+                    lo, lo_lab = bound, "guard"
+            elif c2 < 0.0:
+                bound = -b2 / c2
+                if bound < hi:
+                    hi, hi_lab = bound, "guard"
+            elif b2 < 0.0:
+                const_ok = False
         feasible = lo <= hi and const_ok
         if feasible:
-            a, active = _clamp(a_star, a_ref, lo, hi, lo_lab, hi_lab)
-        else:
-            lo2, hi2, lo2_lab, hi2_lab = _interval(in_lo, in_hi, "input", "input", rows)
-            if lo2 <= hi2:
-                a, active = _clamp(a_star, a_ref, lo2, hi2, lo2_lab, hi2_lab)
+            if a_star < lo:
+                a, active = lo, lo_lab
+            elif a_star > hi:
+                a, active = hi, hi_lab
             else:
-                lo3, hi3, _, _ = _interval(-_INF, _INF, "none", "none", rows)
-                target = (hi3 if hi3 < in_lo else lo3) if lo3 <= hi3 else hi3
-                a, active = min(max(target, in_lo), in_hi), "input"
-        slack = max(0.0, w * a + e) if use_clf else 0.0
-        a = min(max(a, in_lo), in_hi)
+                a, active = a_star, ("clf" if a_star != a_ref else "none")
+        else:
+            rows = []
+            if use_barrier:
+                rows.append(("barrier", c1, b1))
+            if use_guard:
+                rows.append(("guard", c2, b2))
+            a, active = _infeasible(rows, a_star, a_ref, in_lo, in_hi)
+        slack = max(0.0, w * a + e_clf) if use_clf else 0.0
+        if a < in_lo:  # min(max(a, in_lo), in_hi), without the calls
+            a = in_lo
+        elif a > in_hi:
+            a = in_hi
         u = u_ref if a == a_ref else a * M
-        return ScalarSolution(u, feasible, slack, barrier, guard, active)
+        return u, feasible, slack, barrier, guard, active
 
     return solve
 
@@ -197,7 +253,8 @@ def make_solver(cfg: ScalarConfig) -> Callable[[float, float, float, float], Sca
 # ---------------------------------------------------------------------- batched
 _LABELS = np.array(["none", "input", "speed", "barrier", "guard", "clf"], dtype=object)
 _NONE, _INPUT, _SPEED, _BARRIER, _GUARD, _CLF = range(6)
-_STATUS = np.array(["infeasible", "optimal"], dtype=object)
+STATUS = np.array(["infeasible", "optimal"], dtype=object)
+"""``STATUS[feasible * 1]``: the analytic status of each state (object array)."""
 
 
 class BatchSolution(NamedTuple):
@@ -318,4 +375,4 @@ def solve_batch(
     u = np.where(a == a_ref, u_ref, a * M)
     if barrier is None:
         barrier = z - p.a0
-    return BatchSolution(u, feasible, slack, barrier, guard, _LABELS[code], _STATUS[feasible * 1])
+    return BatchSolution(u, feasible, slack, barrier, guard, _LABELS[code], STATUS[feasible * 1])

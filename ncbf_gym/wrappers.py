@@ -80,7 +80,7 @@ from gymnasium import spaces
 
 from ncbf_gym.actions import ForceMap, scalar_action
 from ncbf_gym.errors import ConfigError, InputError
-from ncbf_gym.filter import SafetyFilter
+from ncbf_gym.filter import INTERVENTION_TOL, SafetyFilter
 from ncbf_gym.params import ACCParams
 from ncbf_gym.qp import QPBackend
 
@@ -243,6 +243,9 @@ class SafetyFilterWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         self.force_map = ForceMap.of(params, lo, hi)  # this action space -> forces [N]
         self._expected = f"an action in [{lo}, {hi}]"
         self._shape = env.action_space.shape
+        self._inner = unwrapped
+        self._a0 = params.a0  # [m]
+        self._bind_solver()
         self.episode = -1  # index of the current episode (0 after the first reset)
         self._k = 0  # step index within the episode
         self._reset_totals(math.inf)
@@ -300,22 +303,62 @@ class SafetyFilterWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
     def step(self, action: Any) -> tuple[Any, float, bool, bool, dict[str, Any]]:
         a = scalar_action(action, self._expected)
         u_nom = self.force_map.force(a)  # [N]
-        v, z, v_lead = self.env.unwrapped.acc_state
-        res = self.safety_filter.certify(v, z, v_lead, u_nom)
-        u_safe = float(res.u)
-        a_safe = a if u_safe == u_nom else self.force_to_action(u_safe)
-        obs, reward, terminated, truncated, info = self.env.step(
-            np.array([a_safe]) if self._shape == (1,) else np.full(self._shape, a_safe)
-        )
+        inner = self._inner
+        v, z, v_lead = inner.acc_state
+        solve = self._solve
+        if (
+            solve is not None
+            and type(v) is float
+            and type(z) is float
+            and type(v_lead) is float
+            and v >= 0.0
+            and v_lead >= 0.0
+            and math.isfinite(v + z + v_lead)
+        ):
+            # The lean path (analytic backend, float state): the filter's scalar solver,
+            # the same numbers as certify() without building a FilterResult.
+            u_safe, feasible, slack, barrier, guard, active = solve(v, z, v_lead, u_nom)
+            status = "optimal" if feasible else "infeasible"
+            fallback, failed, solve_time = not feasible, False, 0.0
+        else:
+            res = self.safety_filter.certify(v, z, v_lead, u_nom)
+            u_safe, feasible, slack = float(res.u), bool(res.feasible), float(res.slack)
+            barrier, guard, active = float(res.barrier), float(res.guard), str(res.active)
+            status, fallback = str(res.status), bool(res.fallback)
+            failed = status.startswith("failed")
+            solve_time = float(res.solve_time) if self.time_solver else 0.0
+        if u_safe == u_nom:  # left alone: the policy's action goes on as it came
+            a_safe = a
+            obs, reward, terminated, truncated, info = self.env.step(action)
+        else:
+            a_safe = self.force_map.action(u_safe, clip=True)
+            obs, reward, terminated, truncated, info = self.env.step(
+                np.array([a_safe]) if self._shape == (1,) else np.full(self._shape, a_safe)
+            )
         if "safety/u_safe" in info:
             raise ConfigError(
                 "the env's info already has safety/ keys: is there a second safety filter "
                 "inside this SafetyFilterWrapper?"
             )
-        correction = float(res.correction)
-        intervened = bool(res.intervened)
-        feasible = bool(res.feasible)
-        fallback = bool(res.fallback)
+        correction = u_safe - u_nom
+        abs_corr = abs(correction)
+        intervened = abs_corr > INTERVENTION_TOL
+        z_next = float(inner.acc_state[1])
+        n = self._steps = self._steps + 1
+        self._interventions += intervened
+        self._infeasible += not feasible
+        self._fallbacks += fallback
+        self._solver_failures += failed
+        self._sum_abs += abs_corr
+        if abs_corr > self._max_abs:
+            self._max_abs = abs_corr
+        if z_next < self._a0:
+            self._violations += 1
+        if z_next <= 0.0:
+            self._collision = True
+        if z_next < self._min_gap:
+            self._min_gap = z_next
+        # One store per key: faster than building a dict of them and updating info.
         info["safety/u_nominal"] = u_nom
         info["safety/u_safe"] = u_safe
         info["safety/action_safe"] = a_safe
@@ -323,27 +366,23 @@ class SafetyFilterWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         info["safety/correction"] = correction
         info["safety/feasible"] = feasible
         info["safety/fallback"] = fallback
-        info["safety/barrier"] = float(res.barrier)
-        info["safety/guard"] = float(res.guard)
-        info["safety/slack"] = float(res.slack)
-        info["safety/active"] = str(res.active)
-        status = str(res.status)
+        info["safety/barrier"] = barrier
+        info["safety/guard"] = guard
+        info["safety/slack"] = slack
+        info["safety/active"] = active
         info["safety/solver_status"] = status
-        info["safety/solve_time"] = float(res.solve_time) if self.time_solver else 0.0
-
-        z_next = float(self.env.unwrapped.acc_state[1])
-        self._steps += 1
-        self._interventions += intervened
-        self._infeasible += not feasible
-        self._fallbacks += fallback
-        self._solver_failures += status.startswith("failed")
-        self._sum_abs += abs(correction)
-        self._max_abs = max(self._max_abs, abs(correction))
-        self._violations += z_next < self.params.a0
-        self._collision = self._collision or z_next <= 0.0
-        self._min_gap = min(self._min_gap, z_next)
-        info.update(self.episode_statistics)
-
+        info["safety/solve_time"] = solve_time
+        info["safety/episode_steps"] = n
+        info["safety/episode_interventions"] = self._interventions
+        info["safety/episode_intervention_rate"] = self._interventions / n
+        info["safety/episode_infeasible"] = self._infeasible
+        info["safety/episode_fallbacks"] = self._fallbacks
+        info["safety/episode_solver_failures"] = self._solver_failures
+        info["safety/episode_mean_correction"] = self._sum_abs / n
+        info["safety/episode_max_correction"] = self._max_abs
+        info["safety/episode_violations"] = self._violations
+        info["safety/episode_collision"] = self._collision
+        info["safety/episode_min_gap"] = self._min_gap
         if self.log_path is not None and (intervened or not feasible):
             self._log(v, z, v_lead, info)
         self._k += 1
@@ -385,11 +424,18 @@ class SafetyFilterWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         state = self.__dict__.copy()
         state["_log_file"] = None
         state["safety_filter"] = None
+        state["_solve"] = None
         return state
 
     def __setstate__(self, state: dict[str, Any]) -> None:
         self.__dict__.update(state)
         self.safety_filter = SafetyFilter(params=self.params, **self._config)
+        self._bind_solver()
+
+    def _bind_solver(self) -> None:
+        # The filter's lean scalar solver, or None: a numeric backend, or solve times
+        # asked for, go through SafetyFilter.certify.
+        self._solve = None if self.time_solver else self.safety_filter.scalar_solver()
 
 
 class FilteredEnv(gym.Env):
@@ -514,9 +560,15 @@ class VectorSafetyFilterWrapper(gym.vector.VectorWrapper):
         self.force_map = ForceMap.of(params, lo, hi)
         self._expected = f"actions in [{lo}, {hi}]"
         n = self.num_envs
-        self._totals = {key: np.zeros(n) for key in _TOTALS}
+        # Counts as int64 and sums of |correction| [N] as float64, per environment.
+        self._totals = {
+            key: np.zeros(n, dtype=np.float64 if key.endswith("_abs") else np.int64)
+            for key in _TOTALS
+        }
         self._collision = np.zeros(n, dtype=bool)
         self._min_gap = np.full(n, math.inf)
+        self._all_stepped = np.ones(n, dtype=bool)
+        self._all_stepped.flags.writeable = False
 
     # ------------------------------------------------------------------ totals
     def _restart(self, idx: np.ndarray | slice, gap: np.ndarray) -> None:
@@ -530,19 +582,23 @@ class VectorSafetyFilterWrapper(gym.vector.VectorWrapper):
         """The running episode totals of every environment (the ``EPISODE_KEYS``)."""
         t = self._totals
         steps = t["steps"]
-        with np.errstate(invalid="ignore", divide="ignore"):
-            rate = np.where(steps > 0, t["interventions"] / steps, 0.0)
-            mean = np.where(steps > 0, t["sum_abs"] / steps, 0.0)
+        if steps.all():
+            rate = t["interventions"] / steps
+            mean = t["sum_abs"] / steps
+        else:  # environments that have not stepped yet report 0
+            some = np.maximum(steps, 1)
+            rate = np.where(steps > 0, t["interventions"] / some, 0.0)
+            mean = np.where(steps > 0, t["sum_abs"] / some, 0.0)
         return {
-            "safety/episode_steps": steps.astype(np.int64),
-            "safety/episode_interventions": t["interventions"].astype(np.int64),
+            "safety/episode_steps": steps.copy(),
+            "safety/episode_interventions": t["interventions"].copy(),
             "safety/episode_intervention_rate": rate,
-            "safety/episode_infeasible": t["infeasible"].astype(np.int64),
-            "safety/episode_fallbacks": t["fallbacks"].astype(np.int64),
-            "safety/episode_solver_failures": t["solver_failures"].astype(np.int64),
+            "safety/episode_infeasible": t["infeasible"].copy(),
+            "safety/episode_fallbacks": t["fallbacks"].copy(),
+            "safety/episode_solver_failures": t["solver_failures"].copy(),
             "safety/episode_mean_correction": mean,
             "safety/episode_max_correction": t["max_abs"].copy(),
-            "safety/episode_violations": t["violations"].astype(np.int64),
+            "safety/episode_violations": t["violations"].copy(),
             "safety/episode_collision": self._collision.copy(),
             "safety/episode_min_gap": self._min_gap.copy(),
         }
@@ -574,14 +630,17 @@ class VectorSafetyFilterWrapper(gym.vector.VectorWrapper):
         a = a.reshape(n)
         inner = self.env.unwrapped
         resets = inner.autoreset_mask
-        bad = ~np.isfinite(a) & ~resets
-        if np.any(bad):
-            idx = np.flatnonzero(bad)[:5].tolist()
-            raise InputError(
-                f"actions of environments {idx} are not finite ({a[idx].tolist()}): "
-                f"VectorSafetyFilterWrapper expects {self._expected}"
-            )
-        a = np.where(resets, 0.0, a)  # an ignored action; keeps the certify input finite
+        any_reset = resets.any()
+        if not np.isfinite(a).all():
+            bad = ~np.isfinite(a) & ~resets
+            if bad.any():
+                idx = np.flatnonzero(bad)[:5].tolist()
+                raise InputError(
+                    f"actions of environments {idx} are not finite ({a[idx].tolist()}): "
+                    f"VectorSafetyFilterWrapper expects {self._expected}"
+                )
+        if any_reset:
+            a = np.where(resets, 0.0, a)  # an ignored action; keeps the certify input finite
         u_nom = self.force_map.force(a)  # [N]
         v, z, v_lead = inner.acc_states
         res = self.safety_filter.certify(v, z, v_lead, u_nom)
@@ -593,24 +652,42 @@ class VectorSafetyFilterWrapper(gym.vector.VectorWrapper):
                 "the vector env's info already has safety/ keys: is there a second safety "
                 "filter inside this VectorSafetyFilterWrapper?"
             )
-        stepped = ~resets
-        z_next = np.array(inner.acc_states[1])
-        if np.any(resets):
-            self._restart(resets, z_next[resets])
+        z_next = inner.acc_states[1].copy()
         abs_corr = np.abs(res.correction)
         t = self._totals
-        t["steps"] += stepped
-        t["interventions"] += res.intervened & stepped
-        t["infeasible"] += ~res.feasible & stepped
-        t["fallbacks"] += res.fallback & stepped
         if self.safety_filter.backend is not None:  # the analytic path never fails
             failed = np.char.startswith(res.status.astype(str), "failed")
-            t["solver_failures"] += failed & stepped
-        t["sum_abs"] += np.where(stepped, abs_corr, 0.0)
-        t["max_abs"] = np.where(stepped, np.maximum(t["max_abs"], abs_corr), t["max_abs"])
-        t["violations"] += (z_next < self.params.a0) & stepped
-        self._collision |= (z_next <= 0.0) & stepped
-        self._min_gap = np.where(stepped, np.minimum(self._min_gap, z_next), self._min_gap)
+        else:
+            failed = None
+        if any_reset:
+            stepped = ~resets
+            self._restart(resets, z_next[resets])
+            t["steps"] += stepped
+            t["interventions"] += res.intervened & stepped
+            t["infeasible"] += ~res.feasible & stepped
+            t["fallbacks"] += res.fallback & stepped
+            if failed is not None:
+                t["solver_failures"] += failed & stepped
+            t["sum_abs"] += np.where(stepped, abs_corr, 0.0)
+            t["max_abs"] = np.where(stepped, np.maximum(t["max_abs"], abs_corr), t["max_abs"])
+            t["violations"] += (z_next < self.params.a0) & stepped
+            self._collision |= (z_next <= 0.0) & stepped
+            self._min_gap = np.where(stepped, np.minimum(self._min_gap, z_next), self._min_gap)
+            if not stepped.any():
+                return obs, reward, terminated, truncated, info
+        else:  # every environment stepped: the same totals without the masks
+            stepped = self._all_stepped
+            t["steps"] += 1
+            t["interventions"] += res.intervened
+            t["infeasible"] += ~res.feasible
+            t["fallbacks"] += res.fallback
+            if failed is not None:
+                t["solver_failures"] += failed
+            t["sum_abs"] += abs_corr
+            np.maximum(t["max_abs"], abs_corr, out=t["max_abs"])
+            t["violations"] += z_next < self.params.a0
+            self._collision |= z_next <= 0.0
+            np.minimum(self._min_gap, z_next, out=self._min_gap)
         record = {
             "safety/u_nominal": u_nom,
             "safety/u_safe": u_safe,
@@ -627,8 +704,9 @@ class VectorSafetyFilterWrapper(gym.vector.VectorWrapper):
             "safety/solve_time": res.solve_time if self.time_solver else np.zeros(n),
             **self.episode_statistics,
         }
-        if np.any(stepped):  # a key is present when some environment has it (Gymnasium)
-            for key, value in record.items():
-                info[key] = value
-                info["_" + key] = stepped
+        # A key is present when some environment has it (Gymnasium's vector info); the
+        # masks share one read-only array.
+        for key, value in record.items():
+            info[key] = value
+            info["_" + key] = stepped
         return obs, reward, terminated, truncated, info

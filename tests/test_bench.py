@@ -8,7 +8,7 @@ import math
 import pytest
 
 from ncbf_gym import ConfigError
-from ncbf_gym.bench import GOALS, BenchConfig, run_bench, write_bench
+from ncbf_gym.bench import GOALS, BenchConfig, paired_ratio, run_bench, write_bench
 from ncbf_gym.cli import main
 
 TINY = BenchConfig(
@@ -49,11 +49,21 @@ def test_ratios_are_computed_from_this_run(result):
     envs = result["envs"]
     r = result["ratios"]
     assert set(GOALS) <= set(r)
-    want = envs["scalar+filter[analytic]"]["step_s"]["median"] / envs["scalar"]["step_s"]["median"]
-    assert r["scalar_filter_overhead"] == pytest.approx(want)
+    # The paired ratios: the median of the per-turn ratios of the samples.
+    filtered, plain = envs["scalar+filter[analytic]"]["samples_s"], envs["scalar"]["samples_s"]
+    assert len(filtered) == len(plain) == TINY.repeats
+    want = sorted(a / b for a, b in zip(filtered, plain, strict=True))
+    assert r["scalar_filter_overhead"] == pytest.approx(sum(want) / 2)  # median of 2
     assert r["vector_filter_overhead"] == pytest.approx(
-        envs["vector+filter[64]"]["step_s"]["median"] / envs["vector[64]"]["step_s"]["median"]
+        paired_ratio(envs["vector+filter[64]"], envs["vector[64]"])
     )
+    assert r["ppo_filter_ratio"] == pytest.approx(
+        paired_ratio(result["ppo"]["ppo[vector]"], result["ppo"]["ppo[vector]+filter"])
+    )
+    for e in envs.values():
+        assert e["step_s"]["min"] == min(e["samples_s"]) and e["step_s"]["max"] == max(
+            e["samples_s"]
+        )
     for name, goal in result["goals"].items():
         assert goal["verdict"] in {"met", "missed"}, name
         assert math.isfinite(r[name])
