@@ -158,7 +158,7 @@ class ScenarioSpec:
         return {"lead": self.lead_spec(), "v0": self.v0, "z0": self.z0}
 
 
-def _agent_spec(label: str, value: Any) -> AgentSpec:
+def _agent_spec(label: str, value: Any, params: ACCParams) -> AgentSpec:
     from agents import AGENTS, agent_options
 
     where = f"agents.{label}"
@@ -189,7 +189,13 @@ def _agent_spec(label: str, value: Any) -> AgentSpec:
                 f"PPO model {model!r} in {where}.model not found: expected a shipped model "
                 f"{list(SHIPPED_MODELS)} or the path of a .zip"
             )
-    return AgentSpec(name, tuple(sorted(options.items())))
+    spec = AgentSpec(name, tuple(sorted(options.items())))
+    if name != "ppo":  # option values fail here, before any work (a PPO agent loads a model)
+        try:
+            spec.build(params)
+        except ConfigError as exc:
+            raise ConfigError(f"{where}: {exc}") from exc
+    return spec
 
 
 def _scenario_spec(label: str, value: Any, params: ACCParams) -> ScenarioSpec:
@@ -208,7 +214,11 @@ def _scenario_spec(label: str, value: Any, params: ACCParams) -> ScenarioSpec:
         )
     make_lead(lead, params)  # unknown lead names and parameters fail here, before any work
     v0 = None if d.get("v0") is None else check_float(f"{where}.v0", d["v0"], 0.0, 100.0)
-    z0 = None if d.get("z0") is None else check_float(f"{where}.z0", d["z0"], 0.0, 1000.0)
+    z0 = (
+        None
+        if d.get("z0") is None
+        else check_float(f"{where}.z0", d["z0"], 0.0, 1000.0, lo_open=True)  # z <= 0: a crash
+    )
     return ScenarioSpec(text, v0, z0)
 
 
@@ -268,7 +278,7 @@ class BenchmarkConfig:
             raise ConfigError(
                 f"agents={agents_d!r} is invalid: expected a mapping label -> {{name: ...}}"
             )
-        agents = {str(k): _agent_spec(str(k), v) for k, v in agents_d.items()}
+        agents = {str(k): _agent_spec(str(k), v, params) for k, v in agents_d.items()}
         filters = _names("filters", d["filters"], tuple(FILTERS))
         scen_d = d["scenarios"]
         if not isinstance(scen_d, Mapping) or not scen_d:

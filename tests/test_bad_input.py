@@ -205,6 +205,13 @@ def test_bad_ppo_config(tmp_path, change, needle):
         ({"params": {"M": "heavy"}}, "'heavy'"),
         ({"scenarios": {**SCENARIOS, "paper": {"lead": "brake", "v0": -1}}}, "v0=-1"),
         ({"scenarios": {**SCENARIOS, "paper": {"lead": "brake", "z0": -1}}}, "z0=-1"),
+        ({"scenarios": {**SCENARIOS, "paper": {"lead": "brake", "z0": 0}}}, "z0=0"),
+        (
+            {"agents": {"x": {"name": "idm", "time_wanted": -1}}},
+            "agents.x: IDMAgent: time_wanted=-1",
+        ),
+        ({"agents": {"x": {"name": "random", "seed": "s"}}}, "agents.x: RandomAgent: seed='s'"),
+        ({"agents": {"x": {"name": "constant", "action": 5}}}, "agents.x: ConstantAgent: action=5"),
         (
             {"scenarios": {**SCENARIOS, "paper": {"lead": {"name": "brake", "decel": 100}}}},
             "decel=100",
