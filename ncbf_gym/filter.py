@@ -324,16 +324,17 @@ class SafetyFilter:
                 u_ref.ravel().tolist(),
             )
             u, feasible, slack, barrier, guard, active = zip(*sols, strict=True)
-            feasible = np.array(feasible).reshape(v.shape)
-            sol = scalar.BatchSolution(
-                np.array(u).reshape(v.shape),
-                feasible,
-                np.array(slack).reshape(v.shape),
-                np.array(barrier).reshape(v.shape),
-                np.array(guard).reshape(v.shape),
-                np.array(active, dtype=object).reshape(v.shape),
-                scalar.STATUS[feasible * 1],
-            )
+            cols = [
+                np.array(u),
+                np.array(feasible),
+                np.array(slack),
+                np.array(barrier),
+                np.array(guard),
+                np.array(active, dtype=object),
+            ]
+            if v.ndim != 1:
+                cols = [c.reshape(v.shape) for c in cols]
+            sol = scalar.BatchSolution(*cols, scalar.STATUS[cols[1] * 1])
         else:
             sol = scalar.solve_batch(self._scalar_config, v, z, v_lead, u_ref)
         solve_time = np.full(v.shape, (time.perf_counter() - t0) / max(v.size, 1))

@@ -81,24 +81,24 @@ class SB3VecEnv(VecEnv):
     def _infos(self, info: dict, terminated: np.ndarray, truncated: np.ndarray) -> list[dict]:
         """Per-environment dicts of Python scalars from Gymnasium's vector ``info``."""
         n = self.num_envs
-        everywhere, masked = [], []  # keys every environment has; the others
+        everywhere: list[str] = []  # keys every environment has
+        masked: list[str] = []  # keys some environments have
         full: dict[int, bool] = {}  # mask.all() by mask object: keys often share a mask
-        for key, values in info.items():
-            if key[0] == "_":
-                continue
+        for key in [k for k in info if k[0] != "_"]:
             mask = info.get("_" + key)
-            if mask is not None and id(mask) not in full:
-                full[id(mask)] = bool(mask.all())
-            if mask is None or full[id(mask)]:
-                everywhere.append((key, values.tolist()))
-            else:
-                masked.append((key, values.tolist(), mask.tolist()))
-        keys = [key for key, _ in everywhere]
-        keys.append("TimeLimit.truncated")
-        columns = [listed for _, listed in everywhere]
+            if mask is None:
+                everywhere.append(key)
+                continue
+            ok = full.get(id(mask))
+            if ok is None:
+                ok = full[id(mask)] = bool(mask.all())
+            (everywhere if ok else masked).append(key)
+        columns = [info[key].tolist() for key in everywhere]
+        everywhere.append("TimeLimit.truncated")
         columns.append((truncated & ~terminated).tolist())
-        infos = [dict(zip(keys, row, strict=True)) for row in zip(*columns, strict=True)]
-        for key, listed, present in masked:
+        infos = [dict(zip(everywhere, row, strict=True)) for row in zip(*columns, strict=True)]
+        for key in masked:
+            listed, present = info[key].tolist(), info["_" + key].tolist()
             for i in range(n):
                 if present[i]:
                     infos[i][key] = listed[i]

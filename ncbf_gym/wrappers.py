@@ -358,7 +358,8 @@ class SafetyFilterWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
             self._collision = True
         if z_next < self._min_gap:
             self._min_gap = z_next
-        # One store per key: faster than building a dict of them and updating info.
+        # One store per key (the step record, then episode_statistics inline): faster
+        # than building a dict of them and updating info.
         info["safety/u_nominal"] = u_nom
         info["safety/u_safe"] = u_safe
         info["safety/action_safe"] = a_safe
