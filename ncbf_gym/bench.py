@@ -262,6 +262,36 @@ def _drive_vector(venv: Any, env_steps: int, seed: int = 0) -> float:
     return (_clock() - t0) / (calls * n)
 
 
+class SolverOnly:
+    """``ACCEnv`` whose actions go through the analytic solver and nothing else: no
+    wrapper, no ``info`` record, no episode totals. Not for use: the bench's floor of
+    what any filter wrapper of the scalar env can cost (``scalar+solver``)."""
+
+    def __init__(self) -> None:
+        from ncbf_gym.envs.acc import ACCEnv
+        from ncbf_gym.filter import SafetyFilter
+
+        self.env = ACCEnv()
+        self.solve = SafetyFilter().scalar_solver()
+
+    def reset(self, *, seed: int | None = None) -> Any:
+        return self.env.reset(seed=seed)
+
+    def step(self, action: Any) -> Any:
+        from ncbf_gym.actions import scalar_action
+
+        env, force_map = self.env, self.env.force_map
+        u = force_map.force(scalar_action(action))
+        v, z, v_lead = env.acc_state
+        u_safe = self.solve(v, z, v_lead, u)[0]
+        if u_safe == u:
+            return env.step(action)
+        return env.step(np.array([force_map.action(u_safe, clip=True)]))
+
+    def close(self) -> None:
+        self.env.close()
+
+
 def bench_envs(cfg: BenchConfig, backends: list[str]) -> dict[str, dict[str, Any]]:
     """Seconds per env-step of the scalar, sync-vector and batched environments."""
     import gymnasium as gym
@@ -274,7 +304,8 @@ def bench_envs(cfg: BenchConfig, backends: list[str]) -> dict[str, dict[str, Any
     m = cfg.sync_envs
     sync_steps = max(2 * m, cfg.env_steps * 4)
     scalar: dict[str, tuple[Callable[[], Any], Callable[[Any], float], int]] = {
-        "scalar": (ACCEnv, lambda e: _drive_scalar(e, cfg.env_steps), 1)
+        "scalar": (ACCEnv, lambda e: _drive_scalar(e, cfg.env_steps), 1),
+        "scalar+solver": (SolverOnly, lambda e: _drive_scalar(e, cfg.env_steps), 1),
     }
     for name in backends:
         steps = cfg.env_steps if name == "analytic" else max(100, cfg.env_steps // 10)
@@ -395,6 +426,8 @@ def _ratios(backends: dict, envs: dict, ppo: dict) -> dict[str, float | None]:
     if "ppo" in ppo:
         ratios["ppo_filter_ratio"] = paired_ratio(ppo["ppo[vector]"], ppo["ppo[vector]+filter"])
         ratios["ppo_filter_ratio_single_env"] = paired_ratio(ppo["ppo"], ppo["ppo+filter"])
+    if "scalar+solver" in envs:
+        ratios["scalar_solver_overhead"] = paired_ratio(envs["scalar+solver"], envs["scalar"])
     return ratios
 
 
@@ -530,6 +563,14 @@ def markdown(result: dict) -> str:
         value = result["ratios"][name]
         shown = "-" if value is None else f"{value:.3g}"
         lines.append(f"| {g['meaning']} | {shown} | {g['op']} {g['bound']:g} | {g['verdict']} |")
+    floor = result["ratios"].get("scalar_solver_overhead")
+    if floor is not None:
+        lines += [
+            "",
+            f"The scalar env with the analytic solver alone in front of it (`scalar+solver`: "
+            f"no wrapper, no `info` record) / the scalar env = {floor:.3g}: the floor of the "
+            "first goal's ratio in this run.",
+        ]
     single = result["ratios"].get("ppo_filter_ratio_single_env")
     if single is not None:
         lines += ["", f"PPO with one `gym.make` env: with the filter / without = {single:.3g}."]

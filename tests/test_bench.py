@@ -60,6 +60,9 @@ def test_ratios_are_computed_from_this_run(result):
     assert r["ppo_filter_ratio"] == pytest.approx(
         paired_ratio(result["ppo"]["ppo[vector]"], result["ppo"]["ppo[vector]+filter"])
     )
+    assert r["scalar_solver_overhead"] == pytest.approx(
+        paired_ratio(envs["scalar+solver"], envs["scalar"])
+    )
     for e in envs.values():
         assert e["step_s"]["min"] == min(e["samples_s"]) and e["step_s"]["max"] == max(
             e["samples_s"]
@@ -82,3 +85,25 @@ def test_bad_config_and_backend_names(tmp_path):
     with pytest.raises(ConfigError, match=r"unknown backend\(s\) \['nope'\]"):
         run_bench(TINY, backends=["nope"])
     assert main(["bench", "--backends", "nope", "--out", str(tmp_path)]) == 2
+
+
+def test_the_solver_only_floor_drives_the_filtered_trajectory():
+    """``scalar+solver`` does the filter's work (the same actions reach the env) minus
+    the wrapper's record, so that it is a floor of the filtered step."""
+    import numpy as np
+
+    from ncbf_gym.bench import SolverOnly
+    from ncbf_gym.envs.acc import ACCEnv
+    from ncbf_gym.wrappers import SafetyFilterWrapper
+
+    floor, wrapped = SolverOnly(), SafetyFilterWrapper(ACCEnv())
+    floor.reset(seed=3)
+    wrapped.reset(seed=3)
+    actions = np.random.default_rng(3).uniform(-1.0, 1.0, (400, 1)).astype(np.float32)
+    corrected = 0
+    for a in actions:
+        obs_f, r_f, *_ = floor.step(a)
+        obs_w, r_w, _, _, info = wrapped.step(a)
+        assert np.array_equal(obs_f, obs_w) and r_f == r_w
+        corrected += info["safety/intervened"]
+    assert corrected > 0  # the comparison covers corrected actions
