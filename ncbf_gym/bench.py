@@ -67,7 +67,8 @@ class BenchConfig:
         vector_sizes: ``num_envs`` of the ``ACCVectorEnv`` measurements.
         vector_env_steps: Env-steps (summed over environments) per vector measurement.
         sync_envs: ``num_envs`` of the ``SyncVectorEnv`` measurements.
-        ppo_timesteps: Timesteps of each PPO measurement (0: no PPO).
+        ppo_timesteps: Timesteps of each PPO model, in iterations of 2048 that the
+            models take in turns (each iteration is one sample; 0: no PPO).
     """
 
     repeats: int = 5
@@ -76,7 +77,7 @@ class BenchConfig:
     vector_sizes: tuple[int, ...] = (1, 64, 1024, 16384)
     vector_env_steps: int = 400_000
     sync_envs: int = 64
-    ppo_timesteps: int = 4096
+    ppo_timesteps: int = 16384
 
     @classmethod
     def quick(cls) -> BenchConfig:
@@ -87,7 +88,7 @@ class BenchConfig:
             env_steps=600,
             vector_env_steps=70_000,
             sync_envs=16,
-            ppo_timesteps=1024,
+            ppo_timesteps=4096,
         )
 
     def __post_init__(self) -> None:
@@ -355,7 +356,9 @@ def bench_envs(cfg: BenchConfig, backends: list[str]) -> dict[str, dict[str, Any
 
 
 def bench_ppo(cfg: BenchConfig) -> dict[str, Any]:
-    """Env-steps/s of SB3 PPO (defaults, one env) with and without the filter."""
+    """Env-steps/s of SB3 PPO (``MlpPolicy``, SB3's defaults) on one ``gym.make`` env and on
+    16 batched envs, with and without the filter: four models taking turns, iteration by
+    iteration."""
     if cfg.ppo_timesteps == 0:
         return {"skipped": "ppo_timesteps = 0"}
     try:
@@ -373,31 +376,47 @@ def bench_ppo(cfg: BenchConfig) -> dict[str, Any]:
     from ncbf_gym.wrappers import VectorSafetyFilterWrapper
 
     torch.set_num_threads(1)
-    out: dict[str, Any] = {"timesteps": cfg.ppo_timesteps, "threads": 1, "vector_envs": 16}
-    n_steps = min(2048, cfg.ppo_timesteps)
+    rollout = min(2048, cfg.ppo_timesteps)  # transitions per PPO iteration (SB3's default)
+    cycles = max(1, cfg.ppo_timesteps // rollout)
+    out: dict[str, Any] = {
+        "timesteps": cycles * rollout,
+        "iterations": cycles,
+        "threads": 1,
+        "vector_envs": 16,
+    }
     makers = {
         "ppo": lambda: gym.make(ACC_ID),
         "ppo+filter": lambda: gym.make(ACC_NCBF_ID),
         "ppo[vector]": lambda: SB3VecEnv(ACCVectorEnv(16)),
         "ppo[vector]+filter": lambda: SB3VecEnv(VectorSafetyFilterWrapper(ACCVectorEnv(16))),
     }
-
-    def run(make: Callable[[], Any], rollout: int) -> float:
-        model = PPO(
-            "MlpPolicy", make(), n_steps=rollout, batch_size=64, seed=0, device="cpu", verbose=0
+    models = {
+        key: PPO(
+            "MlpPolicy",
+            make(),
+            n_steps=rollout if "vector" not in key else max(1, rollout // 16),
+            batch_size=64,
+            seed=0,
+            device="cpu",
+            verbose=0,
         )
-        t0 = _clock()
-        model.learn(total_timesteps=cfg.ppo_timesteps)
-        return (_clock() - t0) / cfg.ppo_timesteps
-
-    measure = {
-        key: functools.partial(run, make, n_steps if "vector" not in key else max(1, n_steps // 16))
         for key, make in makers.items()
     }
-    samples = _interleaved(measure, max(1, min(cfg.repeats, 3)))
-    for key in makers:
+    first = dict.fromkeys(models, True)
+
+    def iteration(key: str) -> float:
+        # One PPO iteration (a rollout of `rollout` transitions and its training epochs),
+        # so that the four models take turns every second or so.
+        t0 = _clock()
+        models[key].learn(total_timesteps=rollout, reset_num_timesteps=first[key])
+        first[key] = False
+        return (_clock() - t0) / rollout
+
+    samples = _interleaved({key: functools.partial(iteration, key) for key in models}, cycles)
+    for key, model in models.items():
         out[key] = _figure(samples[key])
         logger.info("%s: %.0f env-steps/s", key, out[key]["env_steps_per_s"]["median"])
+        model.get_env().close()
     return out
 
 
@@ -548,7 +567,8 @@ def markdown(result: dict) -> str:
         "## PPO (stable-baselines3, MlpPolicy, CPU, 1 torch thread)",
         "",
         "One `gym.make` env, or 16 batched envs through `ncbf_gym.sb3.SB3VecEnv`; "
-        f"{ppo.get('timesteps', 0)} timesteps per run.",
+        f"{ppo.get('timesteps', 0)} timesteps per model, in {ppo.get('iterations', 0)} PPO "
+        "iterations that the four models take in turns (each iteration is a sample).",
         "",
     ]
     if "skipped" in ppo:

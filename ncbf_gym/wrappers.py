@@ -80,9 +80,10 @@ from gymnasium import spaces
 
 from ncbf_gym.actions import ForceMap, scalar_action
 from ncbf_gym.errors import ConfigError, InputError
-from ncbf_gym.filter import INTERVENTION_TOL, SafetyFilter
+from ncbf_gym.filter import INTERVENTION_TOL, FilterResult, SafetyFilter
 from ncbf_gym.params import ACCParams
 from ncbf_gym.qp import QPBackend
+from ncbf_gym.scalar import STATUS
 
 __all__ = [
     "SafetyFilterWrapper",
@@ -135,6 +136,8 @@ _TOTALS = (
     "max_abs",
     "violations",
 )
+_LOOP_ENVS = 24
+"""Up to this many environments, the vector wrapper certifies them one by one in floats."""
 WRAPPER_OPTIONS = ("barrier", "guard", "clf", "solver", "log_path", "time_solver", *_FILTER_OPTIONS)
 """Every keyword argument of :class:`SafetyFilterWrapper` after ``env``."""
 
@@ -571,6 +574,49 @@ class VectorSafetyFilterWrapper(gym.vector.VectorWrapper):
         self._all_stepped = np.ones(n, dtype=bool)
         self._all_stepped.flags.writeable = False
 
+    # ------------------------------------------------------------------ certify
+    def _certify_loop(
+        self, a: np.ndarray, v: np.ndarray, z: np.ndarray, v_lead: np.ndarray
+    ) -> tuple[np.ndarray, FilterResult, np.ndarray] | None:
+        """A few environments: the filter's scalar solver per environment, in Python
+        floats, with the action map, as :class:`SafetyFilterWrapper` does it. The same
+        numbers as the batched path, without the array work that dominates it for
+        a few environments. ``None`` where it does not apply (a numeric backend, solve
+        times asked for, or a state certify must reject).
+
+        Returns:
+            ``(u_nominal [N], result, action_safe)``, arrays of shape ``(num_envs,)``.
+        """
+        solve = None if self.time_solver else self.safety_filter.scalar_solver()
+        if solve is None:
+            return None
+        force, action = self.force_map.force, self.force_map.action
+        rows = []
+        for ai, vi, zi, li in zip(a.tolist(), v.tolist(), z.tolist(), v_lead.tolist(), strict=True):
+            if not (vi >= 0.0 and li >= 0.0 and math.isfinite(vi + zi + li)):
+                return None  # certify names what is wrong
+            u = force(ai)
+            sol = solve(vi, zi, li, u)
+            rows.append((u, ai if sol[0] == u else action(sol[0], clip=True), *sol))
+        u_nom, a_safe, u, feasible, slack, barrier, guard, active = zip(*rows, strict=True)
+        u_nom, u, feasible = np.array(u_nom), np.array(u), np.array(feasible)
+        correction = u - u_nom
+        res = FilterResult(
+            u=u,
+            u_ref=u_nom,
+            feasible=feasible,
+            intervened=np.abs(correction) > INTERVENTION_TOL,
+            correction=correction,
+            slack=np.array(slack),
+            barrier=np.array(barrier),
+            guard=np.array(guard),
+            active=np.array(active, dtype=object),
+            status=STATUS[feasible * 1],
+            fallback=~feasible,
+            solve_time=np.zeros(len(rows)),
+        )
+        return u_nom, res, np.array(a_safe)
+
     # ------------------------------------------------------------------ totals
     def _restart(self, idx: np.ndarray | slice, gap: np.ndarray) -> None:
         for arr in self._totals.values():
@@ -642,11 +688,15 @@ class VectorSafetyFilterWrapper(gym.vector.VectorWrapper):
                 )
         if any_reset:
             a = np.where(resets, 0.0, a)  # an ignored action; keeps the certify input finite
-        u_nom = self.force_map.force(a)  # [N]
         v, z, v_lead = inner.acc_states
-        res = self.safety_filter.certify(v, z, v_lead, u_nom)
+        looped = self._certify_loop(a, v, z, v_lead) if n <= _LOOP_ENVS else None
+        if looped is not None:
+            u_nom, res, a_safe = looped
+        else:
+            u_nom = self.force_map.force(a)  # [N]
+            res = self.safety_filter.certify(v, z, v_lead, u_nom)
+            a_safe = np.where(res.u == u_nom, a, self.force_map.action(res.u, clip=True))
         u_safe = res.u
-        a_safe = np.where(u_safe == u_nom, a, self.force_map.action(u_safe, clip=True))
         obs, reward, terminated, truncated, info = self.env.step(a_safe.reshape(shape))
         if "safety/u_safe" in info:
             raise ConfigError(
