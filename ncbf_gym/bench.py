@@ -315,44 +315,47 @@ def bench_envs(cfg: BenchConfig, backends: list[str]) -> dict[str, dict[str, Any
             lambda e, steps=steps: _drive_scalar(e, steps),
             1,
         )
-    groups = [
-        scalar,
-        {
-            "sync": (
-                lambda: gym.make_vec(ACC_ID, num_envs=m, vectorization_mode="sync"),
-                lambda e: _drive_vector(e, sync_steps),
-                m,
-            ),
-            "sync+filter": (
-                lambda: gym.make_vec(ACC_NCBF_ID, num_envs=m, vectorization_mode="sync"),
-                lambda e: _drive_vector(e, sync_steps),
-                m,
-            ),
-        },
-    ]
+    sync = {
+        "sync": (
+            lambda: gym.make_vec(ACC_ID, num_envs=m, vectorization_mode="sync"),
+            lambda e: _drive_vector(e, sync_steps),
+            m,
+        )
+    }
+    sync_filter = {
+        "sync+filter": (
+            lambda: gym.make_vec(ACC_NCBF_ID, num_envs=m, vectorization_mode="sync"),
+            lambda e: _drive_vector(e, sync_steps),
+            m,
+        )
+    }
+    groups = [scalar, sync]
     for n in cfg.vector_sizes:
         drive = functools.partial(_drive_vector, env_steps=max(cfg.vector_env_steps, 3 * n))
-        groups.append(
-            {
-                f"vector[{n}]": (lambda n=n: ACCVectorEnv(n), drive, n),
-                f"vector+filter[{n}]": (
-                    lambda n=n: VectorSafetyFilterWrapper(ACCVectorEnv(n)),
-                    drive,
-                    n,
-                ),
-            }
-        )
-    out: dict[str, dict[str, Any]] = {}
+        group = {
+            f"vector[{n}]": (lambda n=n: ACCVectorEnv(n), drive, n),
+            f"vector+filter[{n}]": (
+                lambda n=n: VectorSafetyFilterWrapper(ACCVectorEnv(n)),
+                drive,
+                n,
+            ),
+        }
+        if n == max(cfg.vector_sizes):  # the vector_vs_sync goal pairs these two
+            group.update(sync_filter)
+        groups.append(group)
+    measured: dict[str, dict[str, Any]] = {}
     for group in groups:
         envs = {key: make() for key, (make, _, _) in group.items()}
         samples = _interleaved(
             {key: functools.partial(group[key][1], env) for key, env in envs.items()}, cfg.repeats
         )
         for key, env in envs.items():
-            out[key] = _figure(samples[key], n=group[key][2])
-            logger.info("%s: %.3g env-steps/s", key, out[key]["env_steps_per_s"]["median"])
+            measured[key] = _figure(samples[key], n=group[key][2])
+            logger.info("%s: %.3g env-steps/s", key, measured[key]["env_steps_per_s"]["median"])
             env.close()
-    return out
+    # Table order: scalar, sync, sync+filter, then the vector sizes.
+    order = dict.fromkeys([*scalar, *sync, *sync_filter, *(k for g in groups[2:] for k in g)])
+    return {key: measured[key] for key in order}
 
 
 def bench_ppo(cfg: BenchConfig) -> dict[str, Any]:
@@ -430,7 +433,7 @@ def _ratios(backends: dict, envs: dict, ppo: dict) -> dict[str, float | None]:
         "scalar_filter_overhead": paired_ratio(envs["scalar+filter[analytic]"], envs["scalar"]),
         "analytic_vs_proxqp": None,
         "analytic_rel_error_vs_daqp": None,
-        "vector_vs_sync": med(envs["sync+filter"]) / med(envs[f"vector+filter[{big}]"]),
+        "vector_vs_sync": paired_ratio(envs["sync+filter"], envs[f"vector+filter[{big}]"]),
         "vector_filter_overhead": paired_ratio(
             envs[f"vector+filter[{big}]"], envs[f"vector[{big}]"]
         ),

@@ -60,6 +60,9 @@ def test_ratios_are_computed_from_this_run(result):
     assert r["ppo_filter_ratio"] == pytest.approx(
         paired_ratio(result["ppo"]["ppo[vector]"], result["ppo"]["ppo[vector]+filter"])
     )
+    assert r["vector_vs_sync"] == pytest.approx(
+        paired_ratio(envs["sync+filter"], envs["vector+filter[64]"])
+    )
     assert r["scalar_solver_overhead"] == pytest.approx(
         paired_ratio(envs["scalar+solver"], envs["scalar"])
     )
