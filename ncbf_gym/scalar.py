@@ -359,17 +359,21 @@ def solve_batch(
     feasible = (lo <= hi) & const_ok
     a, code = _clamp_batch(a_star, a_ref, lo, hi, lo_code, hi_code)
     if not feasible.all():
-        bad = ~feasible
-        full = np.full(v.shape, in_lo), np.full(v.shape, in_hi)
-        lo2, hi2, lo2_code, hi2_code = _narrow(*full, _INPUT, _INPUT, rows)
-        a2, code2 = _clamp_batch(a_star, a_ref, lo2, hi2, lo2_code, hi2_code)
+        # The fallback, on the infeasible states only (elementwise: the same numbers).
+        bad = ~feasible  # a mask: any batch shape
+        sub = [(row_code, c[bad], b[bad]) for row_code, c, b in rows]
+        a_star_bad, a_ref_bad = a_star[bad], a_ref[bad]
+        m = a_ref_bad.size
+        full = np.full(m, in_lo), np.full(m, in_hi)
+        lo2, hi2, lo2_code, hi2_code = _narrow(*full, _INPUT, _INPUT, sub)
+        a2, code2 = _clamp_batch(a_star_bad, a_ref_bad, lo2, hi2, lo2_code, hi2_code)
         ok2 = lo2 <= hi2
-        inf = np.full(v.shape, _INF)
-        lo3, hi3, _, _ = _narrow(-inf, inf, _NONE, _NONE, rows)
+        inf = np.full(m, _INF)
+        lo3, hi3, _, _ = _narrow(-inf, inf, _NONE, _NONE, sub)
         target = np.where(lo3 <= hi3, np.where(hi3 < in_lo, hi3, lo3), hi3)
         a3 = np.minimum(np.maximum(target, in_lo), in_hi)
-        a = np.where(bad, np.where(ok2, a2, a3), a)
-        code = np.where(bad, np.where(ok2, code2, _INPUT), code)
+        a[bad] = np.where(ok2, a2, a3)
+        code[bad] = np.where(ok2, code2, _INPUT)
     slack = np.maximum(0.0, w * a + e_clf) if cfg.clf else np.zeros(v.shape)
     a = np.minimum(np.maximum(a, in_lo), in_hi)
     u = np.where(a == a_ref, u_ref, a * M)
