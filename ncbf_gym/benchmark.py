@@ -100,6 +100,11 @@ logger = logging.getLogger(__name__)
 KEY_COLUMNS = ("agent", "filter", "scenario", "seed")
 """Columns that identify a row."""
 EPISODE_COLUMNS = (*KEY_COLUMNS, "v0", "steps", *METRICS)
+MEAN_STD_METRICS = tuple(
+    m for m in METRICS if m not in ("collision", "steps_below_a0", "min_gap", "min_ttc")
+)
+"""The metrics a cell summarises as mean and std over its episodes (collisions are counted,
+``min_gap`` and ``min_ttc`` are the worst episode's)."""
 """Columns of ``episodes.csv`` (deterministic)."""
 TIMING_COLUMNS = (*KEY_COLUMNS, "mean_solve_time_us", "max_solve_time_us", "wall_time_s")
 """Columns of ``timing.csv`` (wall times, not deterministic)."""
@@ -691,22 +696,10 @@ def summarize(
         solve.setdefault((t["agent"], t["filter"], t["scenario"]), []).append(
             t["mean_solve_time_us"]
         )
-    stats = (
-        "reward",
-        "cost",
-        "rmse_vT",
-        "rmse_ref",
-        "mean_abs_jerk",
-        "interventions",
-        "intervention_rate",
-        "mean_correction",
-        "infeasible_steps",
-        "fallback_steps",
-    )
     cells = []
     for (a, f, s), rs in by_cell.items():
         entry: dict[str, Any] = {"agent": a, "filter": f, "scenario": s, "episodes": len(rs)}
-        for k in stats:
+        for k in MEAN_STD_METRICS:
             entry[k], entry[f"{k}_std"] = _mean_std([r[k] for r in rs])
         entry["collisions"] = int(sum(bool(r["collision"]) for r in rs))
         entry["violating_episodes"] = int(sum(r["cost"] > 0 for r in rs))
