@@ -146,15 +146,20 @@ FILTER_KEYS = [k for k in STEP_KEYS if k != "safety/solve_time"] + list(EPISODE_
 
 
 @pytest.mark.parametrize(
-    ("env_id", "lead", "kw"),
+    ("env_id", "lead", "kw", "n"),
     [
-        (ACC_NCBF_ID, "random", {}),
-        (ACC_NCBF_ID, "stop_and_go", {"guard": None}),
-        (ACC_HOCBF_ID, "brake", {"clf": True}),
+        (ACC_NCBF_ID, "random", {}, 5),
+        (ACC_NCBF_ID, "stop_and_go", {"guard": None}, 5),
+        (ACC_HOCBF_ID, "brake", {"clf": True}, 5),
+        # Above wrappers._LOOP_ENVS the vector filter takes the batched path.
+        (ACC_NCBF_ID, "random", {}, 30),
+        (ACC_HOCBF_ID, "brake", {"clf": True}, 30),
     ],
 )
-def test_vector_filter_equals_sync_of_filtered_envs_bit_for_bit(env_id, lead, kw):
-    n = 5
+def test_vector_filter_equals_sync_of_filtered_envs_bit_for_bit(env_id, lead, kw, n):
+    from ncbf_gym.wrappers import _LOOP_ENVS
+
+    assert (n <= _LOOP_ENVS) == (n == 5)
     venv = gym.make_vec(
         env_id, num_envs=n, vectorization_mode="vector_entry_point", lead=lead, **kw
     )
