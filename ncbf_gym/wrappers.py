@@ -507,7 +507,9 @@ class FilteredEnv(gym.Env):
 
 
 class VectorSafetyFilterWrapper(gym.vector.VectorWrapper):
-    """The vector form of :class:`SafetyFilterWrapper`: one batched certify per step.
+    """The vector form of :class:`SafetyFilterWrapper`: one batched certify per step (up to
+    24 environments, the analytic backend's scalar solver per environment, which is
+    faster there and gives the same numbers).
 
     Works with a vector env whose ``unwrapped`` exposes ``acc_states`` (arrays ``(v, z,
     v_lead)``), ``params`` and ``autoreset_mask`` (which environments its next step resets),
@@ -517,7 +519,7 @@ class VectorSafetyFilterWrapper(gym.vector.VectorWrapper):
     (:data:`STEP_KEYS` and the running :data:`EPISODE_KEYS`) as arrays of shape
     ``(num_envs,)`` with the masks ``"_safety/..."`` of Gymnasium's vector ``info``: an
     environment that this step resets has no filter record (mask False) and starts new
-    episode totals.
+    episode totals. When every environment stepped, the masks are one read-only array.
 
     Args:
         env: The vector environment.
