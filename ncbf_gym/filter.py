@@ -274,6 +274,7 @@ class SafetyFilter:
             and type(u_ref) is np.ndarray
             and v.dtype == z.dtype == v_lead.dtype == u_ref.dtype == np.float64
             and v.ndim >= 1
+            and v.size > 0
             and v.shape == z.shape == v_lead.shape == u_ref.shape
             and np.isfinite(np.concatenate((v, z, v_lead, u_ref), axis=None)).all()
             and np.minimum(v, v_lead).min() >= 0.0

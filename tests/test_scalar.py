@@ -99,3 +99,25 @@ def test_small_batches_take_the_scalar_loop_and_equal_the_reference(barrier, gua
                 np.testing.assert_array_equal(got, want, err_msg=name)
     two_d = flt.certify(states[:6, 0].reshape(2, 3), 50.0, 10.0, 0.0)
     assert two_d.u.shape == (2, 3) and two_d.active.shape == (2, 3)
+
+
+@pytest.mark.parametrize("shape", [(0,), (), (1,), (2, 3), (5, 7)])
+def test_the_lean_array_paths_keep_the_shape_and_the_types(shape):
+    """Empty, 0-d, one state, a small 2-D batch (the scalar loop), a larger one (batched)."""
+    flt = SafetyFilter(params=PARAMS)
+    rng = np.random.default_rng(7)
+    v, z, vl, u = (
+        rng.uniform(0.0, 30.0, shape),
+        rng.uniform(1.0, 150.0, shape),
+        rng.uniform(0.0, 30.0, shape),
+        rng.uniform(PARAMS.u_min, PARAMS.u_max, shape),
+    )
+    res = flt.certify(v, z, vl, u)
+    if shape == ():
+        assert type(res.u) is float and type(res.active) is str  # 0-d in, floats out
+        return
+    ref = flt._certify_reference(*(np.atleast_1d(a) for a in (v, z, vl, u)))
+    for name in (*FIELDS, "u_ref"):
+        got, want = getattr(res, name), getattr(ref, name)
+        assert got.shape == shape and got.dtype == want.dtype, name
+        np.testing.assert_array_equal(got, want, err_msg=name)
