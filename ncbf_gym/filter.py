@@ -95,6 +95,28 @@ class FilterResult:
     fallback: np.ndarray | bool
     solve_time: np.ndarray | float
 
+    @classmethod
+    def of(
+        cls, sol: scalar.BatchSolution, u_ref: np.ndarray, solve_time: np.ndarray
+    ) -> FilterResult:
+        """The result of the analytic solution ``sol`` of the reference inputs ``u_ref`` [N]
+        (solve times [s] per state)."""
+        correction = sol.u - u_ref
+        return cls(
+            u=sol.u,
+            u_ref=u_ref,
+            feasible=sol.feasible,
+            intervened=np.abs(correction) > INTERVENTION_TOL,
+            correction=correction,
+            slack=sol.slack,
+            barrier=sol.barrier,
+            guard=sol.guard,
+            active=sol.active,
+            status=sol.status,
+            fallback=~sol.feasible,
+            solve_time=solve_time,
+        )
+
     def _scalar(self) -> FilterResult:
         values = {}
         for name, value in vars(self).items():
@@ -324,36 +346,11 @@ class SafetyFilter:
                 v_lead.ravel().tolist(),
                 u_ref.ravel().tolist(),
             )
-            u, feasible, slack, barrier, guard, active = zip(*sols, strict=True)
-            cols = [
-                np.array(u),
-                np.array(feasible),
-                np.array(slack),
-                np.array(barrier),
-                np.array(guard),
-                np.array(active, dtype=object),
-            ]
-            if v.ndim != 1:
-                cols = [c.reshape(v.shape) for c in cols]
-            sol = scalar.BatchSolution(*cols, scalar.STATUS[cols[1] * 1])
+            sol = scalar.stack(sols, v.shape)
         else:
             sol = scalar.solve_batch(self._scalar_config, v, z, v_lead, u_ref)
         solve_time = np.full(v.shape, (time.perf_counter() - t0) / max(v.size, 1))
-        correction = sol.u - u_ref
-        return FilterResult(
-            u=sol.u,
-            u_ref=u_ref,
-            feasible=sol.feasible,
-            intervened=np.abs(correction) > INTERVENTION_TOL,
-            correction=correction,
-            slack=sol.slack,
-            barrier=sol.barrier,
-            guard=sol.guard,
-            active=sol.active,
-            status=sol.status,
-            fallback=~sol.feasible,
-            solve_time=solve_time,
-        )
+        return FilterResult.of(sol, u_ref, solve_time)
 
     def _certify_reference(self, v, z, v_lead, u_ref) -> FilterResult:
         """The general path: the QP of :func:`ncbf_gym.qp.assemble`, solved exactly, and

@@ -19,14 +19,21 @@ it bit for bit (``tests/test_scalar.py``). The NCBF's ``exp`` is numpy's in both
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 from typing import NamedTuple
 
 import numpy as np
 
 from ncbf_gym.params import ACCParams
 
-__all__ = ["ScalarConfig", "ScalarSolution", "BatchSolution", "make_solver", "solve_batch"]
+__all__ = [
+    "ScalarConfig",
+    "ScalarSolution",
+    "BatchSolution",
+    "make_solver",
+    "solve_batch",
+    "stack",
+]
 
 _INF = math.inf
 
@@ -59,32 +66,6 @@ ScalarSolution = tuple[float, bool, float, float, float, str]
 """One certified input, ``(u, feasible, slack, barrier, guard, active)``: those fields of
 :class:`~ncbf_gym.filter.FilterResult`, as a plain tuple (a ``NamedTuple`` would cost
 the solver a fifth of its time to build)."""
-
-
-def _barrier(cfg: ScalarConfig, v: float, z: float, vl: float, fv: float, fz: float):
-    """``(h, Lf h, Lg h)`` of the chosen barrier, as :mod:`ncbf_gym.barriers` computes it."""
-    p = cfg.params
-    if cfg.barrier == "ncbf":
-        d1, d2 = p.d
-        theta = z - p.a0
-        vd, zd = v + d1, z + d2
-        norm = math.sqrt(vd * vd + zd * zd)
-        den = norm + p.r
-        den2 = den * den
-        e = float(np.exp(theta / den - p.Delta))
-        d_dz = e * (den - theta * zd / norm) / den2
-        d_dv = -e * theta * vd / (norm * den2)
-        return e - 1.0, d_dv * fv + d_dz * fz, d_dv / p.M
-    if cfg.barrier == "hocbf":
-        psi1 = (vl - v) + cfg.hocbf_p1 * (z - p.a0)
-        return psi1, -fv + cfg.hocbf_p1 * fz, -1.0 / p.M
-    if cfg.barrier == "headway":
-        brake = p.cd * p.g
-        dv = vl - v
-        h = z - cfg.headway_time * v - dv * dv / (2.0 * brake)
-        dh_dv = -cfg.headway_time + dv / brake
-        return h, dh_dv * fv + fz, dh_dv / p.M
-    return None
 
 
 def _interval(lo, hi, lo_lab, hi_lab, rows):
@@ -153,7 +134,7 @@ def make_solver(cfg: ScalarConfig) -> Callable[[float, float, float, float], Sca
         fr = (r0 if v > 0.0 else (-r0 if v < 0.0 else 0.0)) + r1 * v + r2 * v * v
         fv = -fr / M
         fz = vl - v
-        # The barrier row c1 a + b1 >= 0 (as _barrier and the reference compute it).
+        # The barrier row c1 a + b1 >= 0, as ncbf_gym.barriers and the reference compute it.
         if ncbf:
             theta = z - a0
             vd, zd = v + d1, z + d2
@@ -267,6 +248,23 @@ class BatchSolution(NamedTuple):
     guard: np.ndarray
     active: np.ndarray
     status: np.ndarray
+
+
+def stack(solutions: Iterable[ScalarSolution], shape: tuple[int, ...]) -> BatchSolution:
+    """The scalar solver's results for the states of a batch of ``shape`` (one or more
+    states, in C order), as one :class:`BatchSolution`."""
+    u, feasible, slack, barrier, guard, active = zip(*solutions, strict=True)
+    cols = [
+        np.array(u),
+        np.array(feasible),
+        np.array(slack),
+        np.array(barrier),
+        np.array(guard),
+        np.array(active, dtype=object),
+    ]
+    if len(shape) != 1:
+        cols = [c.reshape(shape) for c in cols]
+    return BatchSolution(*cols, STATUS[cols[1] * 1])
 
 
 def _narrow(lo, hi, lo_code, hi_code, rows):

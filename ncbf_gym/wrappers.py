@@ -83,7 +83,7 @@ from ncbf_gym.errors import ConfigError, InputError
 from ncbf_gym.filter import INTERVENTION_TOL, FilterResult, SafetyFilter
 from ncbf_gym.params import ACCParams
 from ncbf_gym.qp import QPBackend
-from ncbf_gym.scalar import STATUS
+from ncbf_gym.scalar import stack
 
 __all__ = [
     "SafetyFilterWrapper",
@@ -593,30 +593,17 @@ class VectorSafetyFilterWrapper(gym.vector.VectorWrapper):
         if solve is None:
             return None
         force, action = self.force_map.force, self.force_map.action
-        rows = []
+        sols, u_nom, a_safe = [], [], []
         for ai, vi, zi, li in zip(a.tolist(), v.tolist(), z.tolist(), v_lead.tolist(), strict=True):
             if not (vi >= 0.0 and li >= 0.0 and math.isfinite(vi + zi + li)):
                 return None  # certify names what is wrong
             u = force(ai)
             sol = solve(vi, zi, li, u)
-            rows.append((u, ai if sol[0] == u else action(sol[0], clip=True), *sol))
-        u_nom, a_safe, u, feasible, slack, barrier, guard, active = zip(*rows, strict=True)
-        u_nom, u, feasible = np.array(u_nom), np.array(u), np.array(feasible)
-        correction = u - u_nom
-        res = FilterResult(
-            u=u,
-            u_ref=u_nom,
-            feasible=feasible,
-            intervened=np.abs(correction) > INTERVENTION_TOL,
-            correction=correction,
-            slack=np.array(slack),
-            barrier=np.array(barrier),
-            guard=np.array(guard),
-            active=np.array(active, dtype=object),
-            status=STATUS[feasible * 1],
-            fallback=~feasible,
-            solve_time=np.zeros(len(rows)),
-        )
+            sols.append(sol)
+            u_nom.append(u)
+            a_safe.append(ai if sol[0] == u else action(sol[0], clip=True))
+        u_nom = np.array(u_nom)
+        res = FilterResult.of(stack(sols, u_nom.shape), u_nom, np.zeros(u_nom.shape))
         return u_nom, res, np.array(a_safe)
 
     # ------------------------------------------------------------------ totals
