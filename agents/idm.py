@@ -29,6 +29,7 @@ from typing import Any
 import numpy as np
 
 from agents.base import Agent, observation
+from ncbf_gym.dynamics import resistance
 from ncbf_gym.errors import ConfigError
 from ncbf_gym.params import ACCParams
 
@@ -125,8 +126,7 @@ class IDMAgent(Agent):
     def force(self, v: float, z: float, v_lead: float) -> float:
         """Force [N] that gives the desired acceleration: ``M a + Fr(v)`` (not clipped)."""
         p = self.params
-        fr = p.r0 * (1.0 if v > 0 else 0.0) + p.r1 * v + p.r2 * v * v  # [N] Fr(v), v >= 0
-        return p.M * self.acceleration(v, z, v_lead) + fr
+        return p.M * self.acceleration(v, z, v_lead) + resistance(v, p)
 
     def act(self, obs: Any) -> np.ndarray:
         v, z, v_lead = observation(obs)

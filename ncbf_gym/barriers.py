@@ -1,31 +1,37 @@
-"""Barrier functions and the CLF of the ACC problem, in closed form, batched.
+"""The barriers and the CLF on numpy arrays: ``(h, Lf h, Lg h)`` of a batch of states.
 
-Each function returns a :class:`Lie` triple ``(h, Lf h, Lg h)`` for arrays of states
-``(v, z)`` [m/s, m] and lead speeds ``v_lead`` [m/s], with ``u`` in newtons, so that a
-relative-degree-1 condition reads ``Lf h + Lg h u + gain * h >= 0``. The lead's
-acceleration is taken as 0 in every Lie derivative (the paper's model, eq. 25).
+Each function returns a :class:`Lie` triple for arrays of states ``(v, z)`` [m/s, m]
+and lead speeds ``v_lead`` [m/s], with ``u`` in newtons, so that a relative-degree-1
+condition reads ``Lf h + Lg h u + gain * h >= 0``. The formulas are the compiled
+kernel's (:mod:`ncbf_gym.core.barriers`, one file each; docs/design.md derives them);
+this module evaluates them over arrays, for analysis, plots and tests.
 
 * :func:`ncbf` -- the paper's nonlinear CBF ``Theta`` (eq. 7).
 * :func:`hocbf` -- the HOCBF of Xiao & Belta (2019) on ``b = z - a0``, returned as its
   first-order function ``psi1 = b' + p1 b`` (the QP row is ``psi1' + p2 psi1 >= 0``).
 * :func:`headway` -- the time-headway CBF of Ames et al. (2014).
-* :func:`braking_guard` -- the braking-distance guard of DESIGN.md section 2.
+* :func:`braking_guard` -- the braking-distance guard.
 * :func:`clf` -- the CLF ``V = (v - vT)^2`` (eq. 28).
+* :func:`lie` -- any registered barrier by name.
 """
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from typing import NamedTuple
 
 import numpy as np
 
-from ncbf_gym.dynamics import resistance
+from ncbf_gym.core import clf as clf_kernel
+from ncbf_gym.core.barriers import BRAKING, HEADWAY, HOCBF, Barrier, get_barrier
+from ncbf_gym.core.barriers.base import K_SIZE, lie_many
+from ncbf_gym.core.model import model_of
 from ncbf_gym.params import ACCParams
 
 __all__ = [
     "Lie",
+    "lie",
     "ncbf",
-    "ncbf_gradient",
     "hocbf",
     "headway",
     "braking_guard",
@@ -36,13 +42,13 @@ __all__ = [
     "GUARD_GAIN",
 ]
 
-HOCBF_GAINS = (0.5, 0.5)
+HOCBF_GAINS = (HOCBF.options["p1"], HOCBF.options["p2"])
 """Default HOCBF gains ``(p1, p2)`` [1/s]: every Section V start lies inside ``psi1 >= 0``."""
-HEADWAY_TIME = 1.8
+HEADWAY_TIME = HEADWAY.options["time_headway"]
 """Time headway ``T_h`` of the headway CBF [s] (Ames et al.)."""
-HEADWAY_GAIN = 1.0
+HEADWAY_GAIN = HEADWAY.options["gain"]
 """Class-K gain of the headway CBF row [1/s] (CBF-CLF-Helper's ACC demo)."""
-GUARD_GAIN = 1.0
+GUARD_GAIN = BRAKING.options["gain"]
 """Class-K gain of the braking guard row, ``h_b' >= -GUARD_GAIN h_b`` [1/s]."""
 
 
@@ -60,30 +66,37 @@ class Lie(NamedTuple):
     Lg: np.ndarray
 
 
-def _f(v: np.ndarray, v_lead: np.ndarray, params: ACCParams) -> tuple[np.ndarray, np.ndarray]:
-    return -resistance(v, params) / params.M, v_lead - v
+def _evaluate(fn, k: np.ndarray, v, z, v_lead, params: ACCParams) -> Lie:
+    arrays = np.broadcast_arrays(*(np.asarray(a, dtype=np.float64) for a in (v, z, v_lead)))
+    shape = arrays[0].shape
+    flat = [np.ascontiguousarray(a).reshape(-1) for a in arrays]
+    out = np.empty((3, flat[0].size))
+    lie_many(fn)(*flat, model_of(params), k, out)
+    return Lie(*(row.reshape(shape) for row in out))
 
 
-def _arrays(*xs: object) -> list[np.ndarray]:
-    return [np.asarray(x, dtype=np.float64) for x in xs]
+def lie(
+    barrier: str | Barrier,
+    v: np.ndarray | float,
+    z: np.ndarray | float,
+    v_lead: np.ndarray | float,
+    params: ACCParams,
+    options: Mapping[str, float] | None = None,
+) -> Lie:
+    """The ``Lie`` triple of a registered barrier (by name) or of a :class:`Barrier`.
+
+    Args:
+        barrier: A registered name (e.g. ``"ncbf"``) or a ``Barrier``.
+        v, z, v_lead: Speeds [m/s], gaps [m] and lead speeds [m/s] (broadcast).
+        params: Model parameters.
+        options: The barrier's options (its defaults where not given).
+    """
+    bar = barrier if isinstance(barrier, Barrier) else get_barrier(barrier)
+    k, _ = bar.configure(params, options)
+    return _evaluate(bar.lie, k, v, z, v_lead, params)
 
 
-def ncbf_gradient(
-    v: np.ndarray, z: np.ndarray, params: ACCParams
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """``Theta`` and its partial derivatives ``(Theta, dTheta/dv, dTheta/dz)`` (eq. 7)."""
-    v, z = _arrays(v, z)
-    d1, d2 = params.d
-    theta = z - params.a0
-    norm = np.sqrt((v + d1) ** 2 + (z + d2) ** 2)
-    den = norm + params.r
-    e = np.exp(theta / den - params.Delta)
-    d_dz = e * (den - theta * (z + d2) / norm) / den**2
-    d_dv = -e * theta * (v + d1) / (norm * den**2)
-    return e - 1.0, d_dv, d_dz
-
-
-def ncbf(v: np.ndarray, z: np.ndarray, v_lead: np.ndarray, params: ACCParams) -> Lie:
+def ncbf(v, z, v_lead, params: ACCParams) -> Lie:
     """The paper's NCBF ``Theta = exp(theta / (||x + d|| + r) - Delta) - 1`` (eq. 7).
 
     ``Theta >= 0`` is the same as ``theta >= Delta (||x + d|| + r)`` with
@@ -92,96 +105,47 @@ def ncbf(v: np.ndarray, z: np.ndarray, v_lead: np.ndarray, params: ACCParams) ->
     Returns:
         ``Lie(Theta [-], Lf Theta [1/s], Lg Theta [1/(N s)])``.
     """
-    v, z, v_lead = _arrays(v, z, v_lead)
-    big_theta, d_dv, d_dz = ncbf_gradient(v, z, params)
-    fv, fz = _f(v, v_lead, params)
-    return Lie(big_theta, d_dv * fv + d_dz * fz, d_dv / params.M)
+    return lie("ncbf", v, z, v_lead, params)
 
 
-def hocbf(
-    v: np.ndarray,
-    z: np.ndarray,
-    v_lead: np.ndarray,
-    params: ACCParams,
-    gains: tuple[float, float] = HOCBF_GAINS,
-) -> Lie:
+def hocbf(v, z, v_lead, params: ACCParams, gains: tuple[float, float] = HOCBF_GAINS) -> Lie:
     """First-order function ``psi1 = (v_lead - v) + p1 (z - a0)`` of the HOCBF.
-
-    The QP row ``Lf psi1 + Lg psi1 u + p2 psi1 >= 0`` is the HOCBF condition
-    ``u <= Fr + M ((p1 + p2)(v_lead - v) + p1 p2 (z - a0))``. It keeps the state safe only
-    from starts inside ``psi1 >= 0``.
 
     Returns:
         ``Lie(psi1 [m/s], Lf psi1 [m/s^2], Lg psi1 [1/kg])``.
     """
-    v, z, v_lead = _arrays(v, z, v_lead)
-    p1, _ = gains
-    fv, fz = _f(v, v_lead, params)
-    psi1 = (v_lead - v) + p1 * (z - params.a0)
-    return Lie(psi1, -fv + p1 * fz, np.full_like(psi1, -1.0 / params.M))
+    return lie("hocbf", v, z, v_lead, params, {"p1": gains[0], "p2": gains[1]})
 
 
-def headway(
-    v: np.ndarray,
-    z: np.ndarray,
-    v_lead: np.ndarray,
-    params: ACCParams,
-    time_headway: float = HEADWAY_TIME,
-) -> Lie:
+def headway(v, z, v_lead, params: ACCParams, time_headway: float = HEADWAY_TIME) -> Lie:
     """Time-headway CBF ``h = z - T_h v - (v_lead - v)^2 / (2 cd g)`` (Ames et al.).
 
     Returns:
         ``Lie(h [m], Lf h [m/s], Lg h [m/(N s)])``.
     """
-    v, z, v_lead = _arrays(v, z, v_lead)
-    brake = params.cd * params.g
-    h = z - time_headway * v - (v_lead - v) ** 2 / (2.0 * brake)
-    dh_dv = -time_headway + (v_lead - v) / brake
-    fv, fz = _f(v, v_lead, params)
-    return Lie(h, dh_dv * fv + fz, dh_dv / params.M)
+    return lie("headway", v, z, v_lead, params, {"time_headway": time_headway})
 
 
-def braking_guard(
-    v: np.ndarray,
-    z: np.ndarray,
-    v_lead: np.ndarray,
-    params: ACCParams,
-    lead_decel: float | None = None,
-) -> Lie:
+def braking_guard(v, z, v_lead, params: ACCParams, lead_decel: float | None = None) -> Lie:
     """Braking-distance guard ``h_b = z - a0 - max(0, v^2 - v_lead^2) / (2 cd g)``.
 
-    ``h_b >= 0`` means: if both cars brake at ``cd g`` from now on, the gap when the ego
-    stops is still at least ``a0``. Unlike the other functions here, ``h_b`` depends on
-    the lead's speed, so its drift term takes the worst case of the lead braking at
-    ``lead_decel`` (the lead's acceleration is unknown to the filter): while closing,
-    ``Lf h_b`` includes ``dh_b/dv_lead * (-lead_decel) = -v_lead lead_decel / (cd g)``.
-    With maximum braking ``u = -cd M g`` the derivative is then still
-    ``v Fr(v) / (M cd g) >= 0``, so the guard row is always satisfiable on ``h_b >= 0``.
-
     Args:
-        lead_decel: Worst-case lead deceleration [m/s^2]; default ``cd g``. 0 gives the
-            nominal (non-robust) derivative with the lead at constant speed.
+        lead_decel: Worst-case lead deceleration [m/s^2] in ``Lf h_b``; default ``cd g``.
+            0 gives the nominal (non-robust) derivative with the lead at constant speed.
 
     Returns:
         ``Lie(h_b [m], Lf h_b [m/s], Lg h_b [m/(N s)])``.
     """
-    v, z, v_lead = _arrays(v, z, v_lead)
-    brake = params.cd * params.g
-    lead_decel = brake if lead_decel is None else float(lead_decel)
-    closing = v > v_lead
-    h = z - params.a0 - np.where(closing, v * v - v_lead * v_lead, 0.0) / (2.0 * brake)
-    dh_dv = np.where(closing, -v / brake, 0.0)
-    dh_dvl = np.where(closing, v_lead / brake, 0.0)
-    fv, fz = _f(v, v_lead, params)
-    return Lie(h, dh_dv * fv + fz - dh_dvl * lead_decel, dh_dv / params.M)
+    k = np.zeros(K_SIZE)
+    k[0] = params.cd * params.g if lead_decel is None else float(lead_decel)
+    return _evaluate(BRAKING.lie, k, v, z, v_lead, params)
 
 
-def clf(v: np.ndarray, params: ACCParams) -> Lie:
+def clf(v, params: ACCParams) -> Lie:
     """The CLF ``V = (v - vT)^2`` (eq. 28).
 
     Returns:
         ``Lie(V [m^2/s^2], Lf V [m^2/s^3], Lg V [m^2/(N s^3)])``.
     """
-    (v,) = _arrays(v)
-    e = v - params.vT
-    return Lie(e * e, 2.0 * e * (-resistance(v, params) / params.M), 2.0 * e / params.M)
+    zeros = np.zeros(np.shape(v))
+    return _evaluate(clf_kernel.lie, np.zeros(K_SIZE), v, zeros, zeros, params)

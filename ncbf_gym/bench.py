@@ -28,6 +28,9 @@ import json
 import logging
 import os
 import platform
+import subprocess
+import sys
+import tempfile
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -42,18 +45,31 @@ __all__ = ["BenchConfig", "run_bench", "write_bench", "paired_ratio", "GOALS"]
 logger = logging.getLogger(__name__)
 
 GOALS = {
-    "scalar_filter_overhead": ("<=", 1.3, "scalar env + analytic filter / scalar env step"),
-    "analytic_vs_proxqp": (">=", 10.0, "qpsolvers proxqp per call / analytic per call"),
+    "certify_one_state_s": ("<=", 2e-6, "analytic SafetyFilter.certify on one state [s]"),
+    "analytic_vs_proxqp": (">=", 100.0, "qpsolvers proxqp per call / analytic per call"),
     "analytic_rel_error_vs_daqp": ("<=", 1e-9, "max abs(u - u_daqp) / max(1 N, abs(u_daqp))"),
-    "vector_vs_sync": (">=", 100.0, "ACCVectorEnv + filter (N=16384) / SyncVectorEnv filtered"),
-    "vector_filter_overhead": ("<=", 1.5, "ACCVectorEnv + filter / ACCVectorEnv (N=16384)"),
+    "vector_filter_rate": (
+        ">=",
+        4e6,
+        "ACCVectorEnv + VectorSafetyFilterWrapper, N = 16384 [env-steps/s]",
+    ),
     "ppo_filter_ratio": (
         ">=",
-        0.95,
+        0.97,
         "PPO env-steps/s with the filter / without (SB3VecEnv of ACCVectorEnv, 16 envs)",
     ),
+    "ppo_filter_ratio_single_env": (
+        ">=",
+        0.97,
+        "PPO env-steps/s with the filter / without (one gym.make env)",
+    ),
+    "warm_start_s": ("<=", 2.0, "import + gym.make(ACC-NCBF-v0) + reset + step, warm cache [s]"),
 }
-"""The speed goals (issue 6): ``(comparison, bound, meaning)`` by ratio name."""
+"""The speed goals: ``(comparison, bound, meaning)`` by figure name. Ratios whose
+baseline is the project's own scalar path (``scalar_filter_overhead``,
+``vector_vs_sync``, ``vector_filter_overhead``, ``scalar_solver_overhead``) and the cold
+compile time are reported beside them, not goals: a faster scalar path makes those
+ratios worse while users gain."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -170,9 +186,8 @@ def _states(n: int, seed: int = 0) -> np.ndarray:
 # ---------------------------------------------------------------------- backends
 def bench_backends(cfg: BenchConfig) -> dict[str, dict[str, Any]]:
     """Latency, error and failures of every backend on the same states (NCBF + guard)."""
-    from ncbf_gym import barriers
     from ncbf_gym.filter import SafetyFilter
-    from ncbf_gym.qp import assemble, backend_names, timed_solve
+    from ncbf_gym.qp import backend_names, timed_solve
 
     states = [tuple(map(float, row)) for row in _states(cfg.states)]
     exact_filter = SafetyFilter(clf=True)
@@ -192,7 +207,7 @@ def bench_backends(cfg: BenchConfig) -> dict[str, dict[str, Any]]:
 
         # The solver alone on the same QP (the analytic one: its scalar closed form).
         if flt.backend is None:
-            solve = flt._scalar_solve
+            solve = flt.scalar_solver()
 
             def solver_only(solve=solve) -> float:
                 t0 = _clock()
@@ -200,15 +215,7 @@ def bench_backends(cfg: BenchConfig) -> dict[str, dict[str, Any]]:
                     solve(*s)
                 return (_clock() - t0) / len(states)
         else:
-            problems = []
-            for v, z, vl, u_ref in states:
-                one = [np.array([x]) for x in (v, z, vl)]
-                rows = [("barrier", flt.barrier_lie(*one), flt.barrier_gain())]
-                rows.append(("guard", barriers.braking_guard(*one, flt.params), flt.guard_gain))
-                qp = assemble(
-                    one[0], np.array([u_ref]), rows, barriers.clf(one[0], flt.params), flt.params
-                )
-                problems.append(qp.matrices(0))
+            problems = [flt.problem(*s).matrices() for s in states]
 
             def solver_only(backend=flt.backend, problems=problems) -> float:
                 t0 = _clock()
@@ -424,7 +431,7 @@ def bench_ppo(cfg: BenchConfig) -> dict[str, Any]:
 
 
 # ---------------------------------------------------------------------- the run
-def _ratios(backends: dict, envs: dict, ppo: dict) -> dict[str, float | None]:
+def _ratios(backends: dict, envs: dict, ppo: dict, startup: dict) -> dict[str, float | None]:
     def med(entry: dict, key: str = "step_s") -> float:
         return entry[key]["median"]
 
@@ -438,6 +445,11 @@ def _ratios(backends: dict, envs: dict, ppo: dict) -> dict[str, float | None]:
             envs[f"vector+filter[{big}]"], envs[f"vector[{big}]"]
         ),
         "ppo_filter_ratio": None,
+        "ppo_filter_ratio_single_env": None,
+        "certify_one_state_s": med(backends["analytic"], "certify_s"),
+        "vector_filter_rate": med(envs[f"vector+filter[{big}]"], "env_steps_per_s"),
+        "warm_start_s": startup.get("warm_s"),
+        "cold_start_s": startup.get("cold_s"),
     }
     if "proxqp" in backends:
         ratios["analytic_vs_proxqp"] = med(backends["proxqp"], "solver_s") / med(
@@ -463,6 +475,39 @@ def _verdicts(ratios: dict[str, float | None]) -> dict[str, str]:
             ok = value <= bound if op == "<=" else value >= bound
             verdicts[name] = "met" if ok else "missed"
     return verdicts
+
+
+_STARTUP = """
+import time
+t0 = time.perf_counter()
+import gymnasium as gym
+import numpy as np
+import ncbf_gym
+env = gym.make("ncbf_gym/ACC-NCBF-v0")
+env.reset(seed=0)
+env.step(np.array([0.5], dtype=np.float32))
+print(time.perf_counter() - t0)
+"""
+
+
+def bench_startup() -> dict[str, float]:
+    """Wall time [s] of a fresh Python process's import + ``gym.make("ncbf_gym/ACC-NCBF-v0")``
+    + reset + one step: ``cold_s`` with an empty numba cache (every kernel compiled, as
+    the first run after an install), ``warm_s`` with the package's own cache."""
+    out = {}
+    with tempfile.TemporaryDirectory() as cache:
+        for key, env in (("cold_s", {"NUMBA_CACHE_DIR": cache}), ("warm_s", {})):
+            run = subprocess.run(
+                [sys.executable, "-c", _STARTUP],
+                env={**os.environ, **env},
+                capture_output=True,
+                text=True,
+                check=False,
+            )
+            if run.returncode != 0:
+                raise RuntimeError(f"the start-up measurement failed: {run.stderr[-2000:]}")
+            out[key] = float(run.stdout.strip().splitlines()[-1])
+    return out
 
 
 def machine() -> dict[str, Any]:
@@ -503,7 +548,8 @@ def run_bench(cfg: BenchConfig | None = None, backends: list[str] | None = None)
     )
     env_figures = bench_envs(cfg, names)
     ppo_figures = bench_ppo(cfg)
-    ratios = _ratios(backend_figures, env_figures, ppo_figures)
+    startup = bench_startup()
+    ratios = _ratios(backend_figures, env_figures, ppo_figures, startup)
     return {
         "machine": machine(),
         "config": dataclasses.asdict(cfg),
@@ -511,6 +557,7 @@ def run_bench(cfg: BenchConfig | None = None, backends: list[str] | None = None)
         "backends": backend_figures,
         "envs": env_figures,
         "ppo": ppo_figures,
+        "startup": startup,
         "ratios": ratios,
         "goals": {
             name: {"op": op, "bound": bound, "meaning": meaning, "verdict": verdict}
@@ -580,23 +627,38 @@ def markdown(result: dict) -> str:
         lines += ["| run | env-steps/s |", "|---|---|"]
         for key in ("ppo", "ppo+filter", "ppo[vector]", "ppo[vector]+filter"):
             lines.append(f"| {key} | {_rate(ppo[key]['env_steps_per_s'])} |")
-    lines += ["", "## Goals (ratios inside this run)", "", "| goal | ratio | bound | verdict |"]
+    start = result.get("startup", {})
+    if start:
+        lines += [
+            "",
+            "## Start-up (a fresh process: import, gym.make, reset, one step)",
+            "",
+            f"Warm numba cache: {start['warm_s']:.2f} s; cold (an empty cache, every kernel "
+            f"compiled, as the first run after an install): {start['cold_s']:.1f} s.",
+        ]
+    lines += ["", "## Goals (figures of this run)", "", "| goal | value | bound | verdict |"]
     lines.append("|---|---|---|---|")
     for name, g in result["goals"].items():
         value = result["ratios"][name]
         shown = "-" if value is None else f"{value:.3g}"
         lines.append(f"| {g['meaning']} | {shown} | {g['op']} {g['bound']:g} | {g['verdict']} |")
-    floor = result["ratios"].get("scalar_solver_overhead")
-    if floor is not None:
-        lines += [
-            "",
-            f"The scalar env with the analytic solver alone in front of it (`scalar+solver`: "
-            f"no wrapper, no `info` record) / the scalar env = {floor:.3g}: the floor of the "
-            "first goal's ratio in this run.",
-        ]
-    single = result["ratios"].get("ppo_filter_ratio_single_env")
-    if single is not None:
-        lines += ["", f"PPO with one `gym.make` env: with the filter / without = {single:.3g}."]
+    r = result["ratios"]
+    lines += [
+        "",
+        "Reported, not goals (their baseline is the project's own scalar path, so a faster "
+        "scalar path makes them worse while users gain):",
+        "",
+        f"- scalar env + analytic filter / scalar env: {r['scalar_filter_overhead']:.3g}"
+        + (
+            f" (the solver alone in front of the env, no wrapper: "
+            f"{r['scalar_solver_overhead']:.3g})"
+            if r.get("scalar_solver_overhead") is not None
+            else ""
+        ),
+        f"- SyncVectorEnv of filtered envs / ACCVectorEnv + filter, per env-step: "
+        f"{r['vector_vs_sync']:.3g}",
+        f"- ACCVectorEnv + filter / ACCVectorEnv, per step: {r['vector_filter_overhead']:.3g}",
+    ]
     return "\n".join(lines) + "\n"
 
 

@@ -44,10 +44,11 @@ from typing import Any
 
 import numpy as np
 
-from ncbf_gym import barriers, qp
+from ncbf_gym import barriers
 from ncbf_gym._validate import broadcast, finite_array, nonnegative_array
 from ncbf_gym.dynamics import resistance
 from ncbf_gym.errors import ConfigError
+from ncbf_gym.filter import SafetyFilter
 from ncbf_gym.params import ACCParams
 
 __all__ = [
@@ -115,7 +116,7 @@ def _terms(v, z, v_lead, p: ACCParams):
     d1, d2 = p.d
     theta = z - p.a0  # [m]
     norm = np.sqrt((v + d1) ** 2 + (z + d2) ** 2)
-    big_theta = barriers.ncbf_gradient(v, z, p)[0]
+    big_theta = barriers.ncbf(v, z, v_lead, p).h
     g_d = (v + d1) / p.M  # G_d = (zeta + d)^T G
     zeta_f = (v + d1) * (-resistance(v, p) / p.M) + (z + d2) * (v_lead - v)
     return theta, norm, norm + p.r, big_theta, g_d, zeta_f
@@ -232,9 +233,9 @@ def exact_verdict(
 ) -> np.ndarray:
     """Whether the NCBF row (eq. 30) and the input limits (eq. 31) admit an input, exactly.
 
-    Uses :func:`ncbf_gym.qp.assemble` with the row ``("barrier", ncbf, K)`` and no CLF
-    (the CLF row never makes the QP infeasible: its slack is free), and decides the
-    feasible interval ``lo <= hi`` of the acceleration.
+    Uses the QP of :meth:`ncbf_gym.filter.SafetyFilter.problem` with the NCBF row (gain
+    ``K``) and no CLF (the CLF row never makes the QP infeasible: its slack is free), and
+    decides the feasible interval ``lo <= hi`` of the acceleration.
 
     Args:
         v: Ego speed(s) [m/s], >= 0.
@@ -248,12 +249,8 @@ def exact_verdict(
         Boolean array of the broadcast shape.
     """
     v, z, v_lead, p = _states(v, z, v_lead, params)
-    rows = [("barrier", barriers.ncbf(v, z, v_lead, p), p.K)]
-    if guard:
-        rows.append(("guard", barriers.braking_guard(v, z, v_lead, p), barriers.GUARD_GAIN))
-    scaled = qp.assemble(v, np.zeros_like(v), rows, None, p)
-    lo, hi, _, _, const_ok = scaled.interval(speed=speed)
-    return (lo <= hi) & const_ok
+    flt = SafetyFilter("ncbf", guard="braking" if guard else None, params=p, speed_rows=speed)
+    return flt.problem(v, z, v_lead, np.zeros_like(v)).feasible
 
 
 # ---------------------------------------------------------------------- the map

@@ -25,39 +25,43 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
-from ncbf_gym import barriers, scalar
 from ncbf_gym._validate import broadcast, choice, finite_array, nonnegative_array
+from ncbf_gym.core import qp as kernel
+from ncbf_gym.core.barriers import BARRIERS, GUARDS, get_barrier, get_guard
+from ncbf_gym.core.barriers.braking import BRAKING
+from ncbf_gym.core.compiled import entry_point
+from ncbf_gym.core.model import THREADS_FROM, model_of
 from ncbf_gym.dynamics import resistance
 from ncbf_gym.errors import ConfigError, SolverError
 from ncbf_gym.params import ACCParams
 from ncbf_gym.qp import (
     OPTIMALITY_TOL,
     VERIFY_TOL,
+    Problem,
     QPBackend,
-    assemble,
     make_backend,
-    solve_analytic,
     timed_solve,
 )
 
-__all__ = ["SafetyFilter", "FilterResult", "BARRIERS", "GUARDS", "INTERVENTION_TOL"]
+__all__ = ["SafetyFilter", "FilterResult", "INTERVENTION_TOL", "ScalarSolution"]
 
-BARRIERS = ("ncbf", "hocbf", "headway", "none")
-"""Valid ``barrier`` names."""
-GUARDS = ("braking", None)
-"""Valid ``guard`` values."""
 INTERVENTION_TOL = 1e-2
 """A correction ``|u - u_ref|`` above this counts as an intervention [N]."""
 ON_FAILURE = ("analytic", "raise")
-_SCALAR_LOOP = 24
-"""Up to this many states, a loop of the lean scalar solver beats one batched call."""
 _FLOATS = frozenset({float, int, np.float64})
-"""Argument types of the lean scalar path (any other type takes the batched path)."""
+"""Argument types of the scalar path (any other type takes the batched path)."""
+_LABELS = np.array(kernel.LABELS, dtype=object)
+_STATUS = np.array(["infeasible", "optimal"], dtype=object)
+
+ScalarSolution = tuple[float, bool, float, float, float, str]
+"""One certified input, ``(u, feasible, slack, barrier, guard, active)``: those fields of
+:class:`FilterResult`, as a plain tuple."""
 
 
 @dataclass
@@ -96,24 +100,54 @@ class FilterResult:
     solve_time: np.ndarray | float
 
     @classmethod
-    def of(
-        cls, sol: scalar.BatchSolution, u_ref: np.ndarray, solve_time: np.ndarray
+    def of_solutions(
+        cls, solutions: list[ScalarSolution], u_ref: np.ndarray, solve_time: float = 0.0
     ) -> FilterResult:
-        """The result of the analytic solution ``sol`` of the reference inputs ``u_ref`` [N]
-        (solve times [s] per state)."""
-        correction = sol.u - u_ref
+        """The result of the exact solutions of the reference inputs ``u_ref`` [N] (a
+        1-D array, one solution each), with ``solve_time`` [s] per state."""
+        u, feasible, slack, barrier, guard, active = (
+            np.array(c) for c in zip(*solutions, strict=True)
+        )
+        return cls._of(
+            u,
+            feasible,
+            slack,
+            barrier,
+            guard,
+            active.astype(object),
+            u_ref,
+            np.full(u_ref.shape, solve_time),
+        )
+
+    @classmethod
+    def _of(
+        cls,
+        u,
+        feasible,
+        slack,
+        barrier,
+        guard,
+        active,
+        u_ref,
+        solve_time,
+        status=None,
+        fallback=None,
+    ):
+        """The result of flat arrays; ``status`` and ``fallback`` default to the analytic
+        ones of ``feasible``."""
+        correction = u - u_ref
         return cls(
-            u=sol.u,
+            u=u,
             u_ref=u_ref,
-            feasible=sol.feasible,
+            feasible=feasible,
             intervened=np.abs(correction) > INTERVENTION_TOL,
             correction=correction,
-            slack=sol.slack,
-            barrier=sol.barrier,
-            guard=sol.guard,
-            active=sol.active,
-            status=sol.status,
-            fallback=~sol.feasible,
+            slack=slack,
+            barrier=barrier,
+            guard=guard,
+            active=active,
+            status=_STATUS[feasible * 1] if status is None else status,
+            fallback=~feasible if fallback is None else fallback,
             solve_time=solve_time,
         )
 
@@ -125,25 +159,38 @@ class FilterResult:
         return FilterResult(**values)
 
 
+def _real(name: str, value: object) -> float:
+    real = isinstance(value, (int, float, np.integer, np.floating))
+    if isinstance(value, bool) or not (real and np.isfinite(value) and value > 0):
+        raise ConfigError(f"{name}={value!r} is invalid: expected a finite value > 0")
+    return float(value)
+
+
 class SafetyFilter:
     """Certify reference inputs of the ACC model with the paper's CBF-CLF-QP.
 
     Args:
-        barrier: ``"ncbf"`` (the paper), ``"hocbf"``, ``"headway"`` or ``"none"``.
+        barrier: A registered barrier: ``"ncbf"`` (the paper), ``"hocbf"``,
+            ``"headway"`` or ``"none"`` (:mod:`ncbf_gym.core.barriers`).
         guard: ``"braking"`` (the braking-distance guard, default) or ``None``.
         clf: Add the relaxed CLF row (eq. 28); off by default, so that a safe reference
             passes untouched.
-        solver: ``"analytic"`` (exact, batched), ``"proxsuite"``, any qpsolvers name, or a
-            :class:`~ncbf_gym.qp.QPBackend` instance.
+        solver: ``"analytic"`` (exact, compiled), ``"proxsuite"``, any qpsolvers name,
+            or a :class:`~ncbf_gym.qp.QPBackend` instance.
         params: ``ACCParams``, a dict of overrides, or ``None`` for the paper's values.
         hocbf_gains: HOCBF gains ``(p1, p2)`` [1/s].
         headway_time: Headway CBF time ``T_h`` [s].
         headway_gain: Class-K gain of the headway CBF row [1/s].
         guard_gain: Class-K gain of the guard row [1/s].
+        barrier_options: Options of the barrier by name, for a registered barrier of
+            one's own (``Barrier.options``); the named arguments above set the built-in
+            barriers' options.
         on_failure: ``"analytic"`` or ``"raise"``: what a numeric backend's failure does.
+        speed_rows: Keep the speed rows (eq. 29); ``False`` drops them, for analysis of
+            the safety rows alone (:func:`ncbf_gym.feasibility.exact_verdict`).
 
     Raises:
-        ConfigError: On an unknown name or an invalid gain.
+        ConfigError: On an unknown name or an invalid gain or option.
     """
 
     def __init__(
@@ -154,49 +201,60 @@ class SafetyFilter:
         solver: str | QPBackend = "analytic",
         params: ACCParams | dict | None = None,
         *,
-        hocbf_gains: tuple[float, float] = barriers.HOCBF_GAINS,
-        headway_time: float = barriers.HEADWAY_TIME,
-        headway_gain: float = barriers.HEADWAY_GAIN,
-        guard_gain: float = barriers.GUARD_GAIN,
+        hocbf_gains: tuple[float, float] = (0.5, 0.5),
+        headway_time: float = 1.8,
+        headway_gain: float = 1.0,
+        guard_gain: float = 1.0,
+        barrier_options: Mapping[str, float] | None = None,
         on_failure: str = "analytic",
+        speed_rows: bool = True,
     ) -> None:
-        self.barrier = choice("barrier", barrier, BARRIERS)
-        self.guard = choice("guard", guard, GUARDS)
+        self.barrier = choice("barrier", barrier, tuple(BARRIERS))
+        self.guard = choice("guard", guard, (*GUARDS, None))
         if not isinstance(clf, (bool, np.bool_)):
             raise ConfigError(f"clf={clf!r} is invalid: expected True or False")
         self.clf = bool(clf)
+        if not isinstance(speed_rows, (bool, np.bool_)):
+            raise ConfigError(f"speed_rows={speed_rows!r} is invalid: expected True or False")
+        self.speed_rows = bool(speed_rows)
         self.on_failure = choice("on_failure", on_failure, ON_FAILURE)
         self.params = ACCParams.coerce(params)
         if not (isinstance(hocbf_gains, (tuple, list)) and len(hocbf_gains) == 2):
             raise ConfigError(f"hocbf_gains={hocbf_gains!r} is invalid: expected (p1, p2) [1/s]")
-        gains = {
-            "hocbf_gains[0]": hocbf_gains[0],
-            "hocbf_gains[1]": hocbf_gains[1],
-            "headway_time": headway_time,
-            "headway_gain": headway_gain,
-            "guard_gain": guard_gain,
+        self.hocbf_gains = (
+            _real("hocbf_gains[0]", hocbf_gains[0]),
+            _real("hocbf_gains[1]", hocbf_gains[1]),
+        )
+        self.headway_time = _real("headway_time", headway_time)
+        self.headway_gain = _real("headway_gain", headway_gain)
+        self.guard_gain = _real("guard_gain", guard_gain)
+        if barrier_options is not None and not isinstance(barrier_options, Mapping):
+            raise ConfigError(
+                f"barrier_options={barrier_options!r} is invalid: expected a dict of options"
+            )
+        named = {
+            "hocbf": {"p1": self.hocbf_gains[0], "p2": self.hocbf_gains[1]},
+            "headway": {"time_headway": self.headway_time, "gain": self.headway_gain},
         }
-        for name, value in gains.items():
-            real = isinstance(value, (int, float, np.integer, np.floating))
-            if isinstance(value, bool) or not (real and np.isfinite(value) and value > 0):
-                raise ConfigError(f"{name}={value!r} is invalid: expected a finite value > 0")
-        self.hocbf_gains = (float(hocbf_gains[0]), float(hocbf_gains[1]))
-        self.headway_time = float(headway_time)
-        self.headway_gain = float(headway_gain)
-        self.guard_gain = float(guard_gain)
+        self.barrier_options = {**named.get(self.barrier, {}), **(barrier_options or {})}
         self.solver = solver if isinstance(solver, str) else getattr(solver, "name", "custom")
         self.backend = make_backend(solver)
-        self._scalar_config = scalar.ScalarConfig(
-            barrier=self.barrier,
-            guard=self.guard == "braking",
-            clf=self.clf,
-            barrier_gain=self.barrier_gain(),
-            guard_gain=self.guard_gain,
-            hocbf_p1=self.hocbf_gains[0],
-            headway_time=self.headway_time,
-            params=self.params,
+        self._bind()
+
+    def _bind(self) -> None:
+        """The kernel's arguments for this filter, and its compiled scalar solver."""
+        p = self.params
+        bar = get_barrier(self.barrier)
+        guard = BRAKING if self.guard is None else get_guard(self.guard)
+        kb, gain_b = bar.configure(p, self.barrier_options)
+        kg, gain_g = guard.configure(p, {"gain": self.guard_gain})
+        self._gain = gain_b if bar.row else 0.0
+        spec = kernel.Spec(
+            gain_b, gain_g, bar.row, self.guard is not None, self.clf, self.speed_rows
         )
-        self._scalar_solve = scalar.make_solver(self._scalar_config)
+        self._kernels = kernel.kernels(bar.lie, guard.lie)
+        self._args = (kb, kg, spec, model_of(p))
+        self._scalar_solve = _scalar_solver(self._kernels.solve, self._args)
 
     @classmethod
     def paper(
@@ -207,12 +265,12 @@ class SafetyFilter:
 
     def __getstate__(self) -> dict:
         state = self.__dict__.copy()
-        del state["_scalar_solve"]  # a closure: rebuilt on unpickling
+        del state["_scalar_solve"], state["_args"], state["_kernels"]  # rebuilt on unpickling
         return state
 
     def __setstate__(self, state: dict) -> None:
         self.__dict__.update(state)
-        self._scalar_solve = scalar.make_solver(self._scalar_config)
+        self._bind()
 
     def __repr__(self) -> str:
         return (
@@ -221,43 +279,34 @@ class SafetyFilter:
         )
 
     # ------------------------------------------------------------------ pieces
-    def barrier_lie(self, v, z, v_lead) -> barriers.Lie | None:
-        """The chosen barrier's ``Lie`` triple, or ``None`` for ``barrier="none"``."""
-        p = self.params
-        if self.barrier == "ncbf":
-            return barriers.ncbf(v, z, v_lead, p)
-        if self.barrier == "hocbf":
-            return barriers.hocbf(v, z, v_lead, p, self.hocbf_gains)
-        if self.barrier == "headway":
-            return barriers.headway(v, z, v_lead, p, self.headway_time)
-        return None
-
     def barrier_gain(self) -> float:
         """Class-K gain of the barrier row [1/s] (0.0 for ``barrier="none"``: no row)."""
-        gains = {
-            "ncbf": self.params.K,
-            "hocbf": self.hocbf_gains[1],
-            "headway": self.headway_gain,
-            "none": 0.0,
-        }
-        return gains[self.barrier]
+        return self._gain
 
     def reference(self, v) -> np.ndarray:
         """The paper's reference input ``u_ref = Fr(v)`` [N] (eq. 35)."""
         return resistance(v, self.params)
 
-    def scalar_solver(self) -> Callable[[float, float, float, float], scalar.ScalarSolution] | None:
-        """The lean exact solver of one state, or ``None`` with a numeric backend.
+    def scalar_solver(self) -> Callable[[float, float, float, float], ScalarSolution] | None:
+        """The compiled exact solver of one state, or ``None`` with a numeric backend.
 
         ``solve(v, z, v_lead, u_ref)`` takes finite floats with ``v, v_lead >= 0`` (the
         caller must check them; the solver does not) and returns the tuple ``(u,
-        feasible, slack, barrier, guard, active)``
-        (:data:`~ncbf_gym.scalar.ScalarSolution`): the same numbers as :meth:`certify`
-        on those floats, whose ``status`` is ``"optimal"`` where ``feasible``, else
-        ``"infeasible"`` with the fallback applied. A wrapper certifying one state per
-        step calls it to skip the checks and the :class:`FilterResult`.
+        feasible, slack, barrier, guard, active)`` (:data:`ScalarSolution`): the same
+        numbers as :meth:`certify` on those floats, whose ``status`` is ``"optimal"``
+        where ``feasible``, else ``"infeasible"`` with the fallback applied.
         """
         return self._scalar_solve if self.backend is None else None
+
+    def problem(self, v, z, v_lead, u_ref) -> Problem:
+        """The QPs of the states: the rows the numeric backends receive (scaled units).
+
+        Arguments as :meth:`certify` (arrays or floats, checked the same way).
+        """
+        v, z, v_lead, u_ref, shape = self._arrays(v, z, v_lead, u_ref)
+        out = np.empty((len(kernel.ROW_FIELDS) + 6, v.size))
+        self._kernels.rows_many(*self._args, v, z, v_lead, u_ref, out)
+        return Problem.from_kernel(out, self._args[2], self.params.p, shape)
 
     # ------------------------------------------------------------------ certify
     def certify(self, v, z, v_lead, u_ref) -> FilterResult:
@@ -288,33 +337,35 @@ class SafetyFilter:
             and v_lead >= 0.0
             and math.isfinite(v + z + v_lead + u_ref)
         ):
-            return self._certify_scalar(float(v), float(z), float(v_lead), float(u_ref))
-        if (
-            type(v) is np.ndarray
-            and type(z) is np.ndarray
-            and type(v_lead) is np.ndarray
-            and type(u_ref) is np.ndarray
-            and v.dtype == z.dtype == v_lead.dtype == u_ref.dtype == np.float64
-            and v.ndim >= 1
-            and v.size > 0
-            and v.shape == z.shape == v_lead.shape == u_ref.shape
-            and np.isfinite(np.concatenate((v, z, v_lead, u_ref), axis=None)).all()
-            and np.minimum(v, v_lead).min() >= 0.0
-        ):  # the lean path of float64 arrays of one shape, valid (a vector env's states)
-            return self._certify(v, z, v_lead, u_ref)
+            return self._certify_one(float(v), float(z), float(v_lead), float(u_ref))
+        scalar = all(np.ndim(a) == 0 for a in (v, z, v_lead, u_ref))
+        v, z, v_lead, u_ref, shape = self._arrays(v, z, v_lead, u_ref)
+        if self.backend is None:
+            result = self._certify_exact(v, z, v_lead, u_ref)
+        else:
+            result = self._certify_numeric(v, z, v_lead, u_ref)
+        if scalar:
+            return result._scalar()
+        for name, value in vars(result).items():
+            setattr(result, name, value.reshape(shape))
+        return result
+
+    @staticmethod
+    def _arrays(v, z, v_lead, u_ref):
+        """Checked, broadcast, flat float64 arrays of the arguments, and their shape."""
         arrays = {
             "v": nonnegative_array("v", v),
             "z": finite_array("z", z),
             "v_lead": nonnegative_array("v_lead", v_lead),
             "u_ref": finite_array("u_ref", u_ref),
         }
-        scalar = all(a.ndim == 0 for a in arrays.values())
-        v, z, v_lead, u_ref = (np.atleast_1d(a) for a in broadcast(**arrays))
-        result = self._certify(v, z, v_lead, u_ref)
-        return result._scalar() if scalar else result
+        arrays = broadcast(**arrays)
+        shape = arrays[0].shape
+        flat = [np.ascontiguousarray(a, dtype=np.float64).reshape(-1) for a in arrays]
+        return (*flat, shape)
 
-    def _certify_scalar(self, v: float, z: float, v_lead: float, u_ref: float) -> FilterResult:
-        """The lean path of one state with the analytic backend (:mod:`ncbf_gym.scalar`)."""
+    def _certify_one(self, v: float, z: float, v_lead: float, u_ref: float) -> FilterResult:
+        """One state with the exact solver, in floats."""
         t0 = time.perf_counter()
         u, feasible, slack, barrier, guard, active = self._scalar_solve(v, z, v_lead, u_ref)
         solve_time = time.perf_counter() - t0
@@ -334,80 +385,40 @@ class SafetyFilter:
             solve_time=solve_time,
         )
 
-    def _certify(self, v, z, v_lead, u_ref) -> FilterResult:
-        if self.backend is not None:
-            return self._certify_reference(v, z, v_lead, u_ref)
-        t0 = time.perf_counter()
-        if 0 < v.size <= _SCALAR_LOOP:  # a few states: the lean scalar solver per state
-            sols = map(
-                self._scalar_solve,
-                v.ravel().tolist(),
-                z.ravel().tolist(),
-                v_lead.ravel().tolist(),
-                u_ref.ravel().tolist(),
-            )
-            sol = scalar.stack(sols, v.shape)
-        else:
-            sol = scalar.solve_batch(self._scalar_config, v, z, v_lead, u_ref)
-        solve_time = np.full(v.shape, (time.perf_counter() - t0) / max(v.size, 1))
-        return FilterResult.of(sol, u_ref, solve_time)
+    def _solve_exact(self, v, z, v_lead, u_ref):
+        """The kernel's exact solutions of flat arrays: ``(u, feasible, slack, barrier,
+        guard, code)``."""
+        n = v.size
+        out_f = np.empty((5, n))
+        out_code = np.empty(n, dtype=np.int64)
+        k = self._kernels
+        solve = k.solve_many_threads if n >= THREADS_FROM else k.solve_many
+        solve(*self._args, v, z, v_lead, u_ref, out_f, out_code)
+        return out_f[0], out_f[1] != 0.0, out_f[2], out_f[3], out_f[4], out_code
 
-    def _certify_reference(self, v, z, v_lead, u_ref) -> FilterResult:
-        """The general path: the QP of :func:`ncbf_gym.qp.assemble`, solved exactly, and
-        by the numeric backend if there is one (the lean paths must equal it)."""
-        p = self.params
+    def _certify_exact(self, v, z, v_lead, u_ref) -> FilterResult:
         t0 = time.perf_counter()
-        rows = []
-        lie = self.barrier_lie(v, z, v_lead)
-        if lie is not None:
-            rows.append(("barrier", lie, self.barrier_gain()))
-        guard = barriers.braking_guard(v, z, v_lead, p)
-        if self.guard == "braking":
-            rows.append(("guard", guard, self.guard_gain))
-        clf = barriers.clf(v, p) if self.clf else None
-        qp = assemble(v, u_ref, rows, clf, p)
-        exact = solve_analytic(qp)
-        a, delta, active = exact.a, exact.delta, exact.active
-        feasible, fallback = exact.feasible, exact.fallback
-        status = np.where(feasible, "optimal", "infeasible").astype(object)
+        u, feasible, slack, barrier, guard, code = self._solve_exact(v, z, v_lead, u_ref)
         solve_time = np.full(v.shape, (time.perf_counter() - t0) / max(v.size, 1))
-        if self.backend is not None:
-            a, delta, active, feasible, fallback, status, solve_time = self._numeric(qp, exact)
-        a = np.clip(a, qp.input_lo, qp.input_hi)
-        if self.backend is not None:
-            # A verified point may lie up to VERIFY_TOL outside the input limits; after the
-            # clip the slack must still cover the CLF row at the input actually applied.
-            delta = np.maximum(delta, qp.slack(a))
-        u = np.where(a == qp.a_ref, u_ref, a * p.M)
-        correction = u - u_ref
-        return FilterResult(
-            u=u,
-            u_ref=u_ref,
-            feasible=feasible,
-            intervened=np.abs(correction) > INTERVENTION_TOL,
-            correction=correction,
-            slack=delta,
-            barrier=lie.h if lie is not None else z - p.a0,
-            guard=guard.h,
-            active=active,
-            status=status,
-            fallback=fallback,
-            solve_time=solve_time,
+        return FilterResult._of(
+            u, feasible, slack, barrier, guard, _LABELS[code], u_ref, solve_time
         )
 
-    def _numeric(self, qp, exact):
-        """Solve each QP with the numeric backend, verify, and apply the failure policy."""
-        shape = qp.shape
-        a = exact.a.copy()
-        delta = exact.delta.copy()
-        active = exact.active.copy()
-        feasible = exact.feasible.copy()
-        fallback = exact.fallback.copy()
-        status = np.empty(shape, dtype=object)
-        solve_time = np.zeros(shape)
-        lo, hi, lo_lab, hi_lab, _ = qp.interval()
-        a_star = qp.unconstrained()
-        for i in np.ndindex(shape):
+    def _certify_numeric(self, v, z, v_lead, u_ref) -> FilterResult:
+        """Each QP solved by the numeric backend, verified against the exact solution
+        (always computed), with the failure policy of the module docstring."""
+        u_x, feasible, slack_x, barrier, guard, code = self._solve_exact(v, z, v_lead, u_ref)
+        qp = self.problem(v, z, v_lead, u_ref)
+        M = self.params.M
+        exact_a = np.where(u_x == u_ref, qp.a_ref, u_x / M)
+        a = exact_a.copy()
+        delta = slack_x.copy()
+        active = _LABELS[code]
+        fallback = ~feasible
+        feasible = feasible.copy()
+        status = np.empty(v.shape, dtype=object)
+        solve_time = np.zeros(v.shape)
+        for i in range(v.size):
             x, word, seconds = timed_solve(self.backend, *qp.matrices(i))
             solve_time[i] = seconds
             reason = None
@@ -420,15 +431,15 @@ class SafetyFilter:
                     reason = f"returned a non-finite point {np.asarray(x).tolist()}"
                 else:
                     viol = qp.violation_at(i, float(x[0]), float(x[1]))
-                    gap = abs(float(x[0]) - float(exact.a[i]))
+                    gap = abs(float(x[0]) - float(exact_a[i]))
                     if not viol <= VERIFY_TOL:
                         reason = f"returned a point violating a constraint by {viol:.3g}"
-                    elif exact.feasible[i] and not gap <= OPTIMALITY_TOL:
+                    elif feasible[i] and not gap <= OPTIMALITY_TOL:
                         reason = (
                             f"returned a suboptimal point: a = {float(x[0]):.9g} m/s^2, the "
-                            f"exact optimum is {float(exact.a[i]):.9g} m/s^2"
+                            f"exact optimum is {float(exact_a[i]):.9g} m/s^2"
                         )
-            elif exact.feasible[i]:
+            elif feasible[i]:
                 reason = (
                     "reported infeasible a QP whose feasible interval is not empty"
                     if word == "infeasible"
@@ -447,14 +458,38 @@ class SafetyFilter:
                 status[i] = "infeasible"
                 continue
             status[i] = "solved"
-            a[i] = x[0]
-            delta[i] = x[1] if qp.clf is not None else 0.0
             feasible[i] = True
             fallback[i] = False
-            if x[0] < a_star[i] - VERIFY_TOL and abs(x[0] - hi[i]) <= VERIFY_TOL:
-                active[i] = hi_lab[i]
-            elif x[0] > a_star[i] + VERIFY_TOL and abs(x[0] - lo[i]) <= VERIFY_TOL:
-                active[i] = lo_lab[i]
+            a[i] = x[0]
+            delta[i] = x[1] if qp.clf is not None else 0.0
+            if x[0] < qp.a_star[i] - VERIFY_TOL and abs(x[0] - qp.hi[i]) <= VERIFY_TOL:
+                active[i] = qp.hi_label[i]
+            elif x[0] > qp.a_star[i] + VERIFY_TOL and abs(x[0] - qp.lo[i]) <= VERIFY_TOL:
+                active[i] = qp.lo_label[i]
             else:
-                active[i] = "clf" if a_star[i] != qp.a_ref[i] else "none"
-        return a, delta, active, feasible, fallback, status, solve_time
+                active[i] = "clf" if qp.a_star[i] != qp.a_ref[i] else "none"
+        # A verified point may lie up to VERIFY_TOL outside the input limits; after the
+        # clip the slack must still cover the CLF row at the input actually applied.
+        a = np.clip(a, qp.input_lo, qp.input_hi)
+        if qp.clf is not None:
+            delta = np.maximum(delta, qp.clf[0] * a + qp.clf[1])
+        u = np.where(a == qp.a_ref, u_ref, a * M)
+        return FilterResult._of(
+            u, feasible, delta, barrier, guard, active, u_ref, solve_time, status, fallback
+        )
+
+
+def _scalar_solver(
+    solve_kernel: Any, args: tuple
+) -> Callable[[float, float, float, float], ScalarSolution]:
+    """The kernel ``solve`` for one state of floats, its arguments ``args`` bound and its
+    dispatch skipped (:func:`~ncbf_gym.core.compiled.entry_point`)."""
+    kb, kg, spec, m = args
+    solve = entry_point(solve_kernel, *args, 1.0, 1.0, 1.0, 1.0)
+    labels = kernel.LABELS
+
+    def solve_one(v: float, z: float, v_lead: float, u_ref: float) -> ScalarSolution:
+        u, feasible, slack, h_b, h_g, code = solve(kb, kg, spec, m, v, z, v_lead, u_ref)
+        return u, feasible, slack, h_b, h_g, labels[code]
+
+    return solve_one

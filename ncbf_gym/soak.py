@@ -212,7 +212,7 @@ def between_samples(
         la, lb = vl0 + a * (vl1 - vl0), vl0 + b * (vl1 - vl0)
         vk, zk, _ = dynamics.step(vk, zk, la, u, params, dt=h, lead_distance=0.5 * (la + lb) * h)
         low["z"] = np.minimum(low["z"], zk)
-        low["theta"] = np.minimum(low["theta"], barriers.ncbf_gradient(vk, zk, params)[0])
+        low["theta"] = np.minimum(low["theta"], barriers.ncbf(vk, zk, lb, params).h)
         low["guard"] = np.minimum(low["guard"], barriers.braking_guard(vk, zk, lb, params).h)
     return low
 
@@ -432,7 +432,7 @@ def _sampled_data(
     v1, z1, vl1 = (np.asarray(x)[stepped] for x in venv.unwrapped.acc_states)
     low = between_samples(v0, z0, vl0, vl1, info["safety/u_safe"][stepped], params)
     theta_ends = np.minimum(
-        barriers.ncbf_gradient(v0, z0, params)[0], barriers.ncbf_gradient(v1, z1, params)[0]
+        barriers.ncbf(v0, z0, vl0, params).h, barriers.ncbf(v1, z1, vl1, params).h
     )
     guard_ends = np.minimum(
         barriers.braking_guard(v0, z0, vl0, params).h, barriers.braking_guard(v1, z1, vl1, params).h

@@ -6,7 +6,7 @@ with the guard row) at ``n_states`` random states with every installed qpsolvers
 tuned proxsuite), in two scalings of the same problem:
 
 * ``scaled``: decision ``(a, delta)`` with ``a = u / M`` [m/s^2], the rows normalised to
-  unit length, as :meth:`ncbf_gym.qp.ScaledQP.matrices` gives it (what the filter sends);
+  unit length, as :meth:`ncbf_gym.qp.Problem.matrices` gives it (what the filter sends);
 * ``newtons``: decision ``(u, delta)`` with ``u`` [N]: ``P_N = D P D``, ``q_N = D q``,
   ``G_N = G D`` with ``D = diag(1/M, 1)`` (the paper's cost ``((u - u_ref)/M)^2 + p
   delta^2``, ``P_N = diag(2/M^2, 2p)``), every bound row then multiplied by ``M`` so that
@@ -14,7 +14,7 @@ tuned proxsuite), in two scalings of the same problem:
   ``LgV u - delta <= -(LfV + chi3 V)``, as written in the paper.
 
 Every returned point is mapped back to ``(a, delta)`` and checked against the exact
-interval of :func:`ncbf_gym.qp.solve_analytic`. A *failure* is what the filter's failure
+interval of the exact solution (:mod:`ncbf_gym.core.qp`). A *failure* is what the filter's failure
 policy (:mod:`ncbf_gym.filter`) catches: the solver raised, returned no point, a
 non-finite point or a point violating a row by more than :data:`ncbf_gym.qp.VERIFY_TOL`,
 returned a feasible point farther than :data:`ncbf_gym.qp.OPTIMALITY_TOL` from the exact
@@ -79,7 +79,7 @@ def _states(n: int, seed: int, params: ACCParams) -> tuple[np.ndarray, ...]:
 
 def _classify(qp, exact, i, x, word, M: float) -> tuple[str | None, float, float]:
     """``(failure reason or None, bound violation [N], |u - u*| [N])`` of one answer."""
-    lo, hi, _, _, const_ok = qp.interval()
+    lo, hi, const_ok = qp.lo, qp.hi, qp.rows_ok
     feasible = bool(exact.feasible[i])
     if word.startswith("raised"):
         return "raised", np.nan, np.nan
@@ -95,10 +95,11 @@ def _classify(qp, exact, i, x, word, M: float) -> tuple[str | None, float, float
     if qp.clf is not None:
         w, e = qp.clf[0][i], qp.clf[1][i]
         clf = max(w * a + e - delta, 0.0)
-    err = abs(a - exact.a[i]) * M if feasible else np.nan
+    a_exact = exact.u[i] / M
+    err = abs(a - a_exact) * M if feasible else np.nan
     if not max(bound, clf) <= VERIFY_TOL:
         return "violates a row", bound * M, err
-    if feasible and not abs(a - exact.a[i]) <= OPTIMALITY_TOL:
+    if feasible and not abs(a - a_exact) <= OPTIMALITY_TOL:
         return "suboptimal", bound * M, err
     return None, bound * M, err
 
@@ -129,8 +130,8 @@ def solver_table(
     Raises:
         ConfigError: An unknown or uninstalled solver name, or ``n_states < 1``.
     """
-    from ncbf_gym import barriers
-    from ncbf_gym.qp import assemble, backend_names, make_backend, solve_analytic, timed_solve
+    from ncbf_gym.filter import SafetyFilter
+    from ncbf_gym.qp import backend_names, make_backend, timed_solve
 
     if isinstance(n_states, bool) or not isinstance(n_states, int) or n_states < 1:
         raise ConfigError(f"n_states={n_states!r} is invalid: expected an integer >= 1")
@@ -142,12 +143,9 @@ def solver_table(
             raise ConfigError(f"unknown solver(s) {unknown}; installed numeric ones are {names}")
         names = list(solvers)
     v, z, vl, u = _states(n_states, seed, params)
-    rows = [
-        ("barrier", barriers.ncbf(v, z, vl, params), params.K),
-        ("guard", barriers.braking_guard(v, z, vl, params), barriers.GUARD_GAIN),
-    ]
-    qp = assemble(v, u, rows, barriers.clf(v, params), params)
-    exact = solve_analytic(qp)
+    flt = SafetyFilter(barrier="ncbf", guard="braking", clf=True, params=params)
+    qp = flt.problem(v, z, vl, u)
+    exact = flt.certify(v, z, vl, u)
     problems = [qp.matrices(i) for i in range(n_states)]
     M = params.M
     out: dict[str, Any] = {

@@ -83,7 +83,6 @@ from ncbf_gym.errors import ConfigError, InputError
 from ncbf_gym.filter import INTERVENTION_TOL, FilterResult, SafetyFilter
 from ncbf_gym.params import ACCParams
 from ncbf_gym.qp import QPBackend
-from ncbf_gym.scalar import stack
 
 __all__ = [
     "SafetyFilterWrapper",
@@ -603,7 +602,7 @@ class VectorSafetyFilterWrapper(gym.vector.VectorWrapper):
             u_nom.append(u)
             a_safe.append(ai if sol[0] == u else action(sol[0], clip=True))
         u_nom = np.array(u_nom)
-        res = FilterResult.of(stack(sols, u_nom.shape), u_nom, np.zeros(u_nom.shape))
+        res = FilterResult.of_solutions(sols, u_nom)
         return u_nom, res, np.array(a_safe)
 
     # ------------------------------------------------------------------ totals

@@ -187,13 +187,8 @@ def test_slack_covers_the_clf_row_after_the_input_clip():
 
 # ---------------------------------------------------------------------- the solver table
 def test_newton_matrices_are_the_same_problem():
-    from ncbf_gym import barriers
-    from ncbf_gym.qp import assemble
-
-    v, z, vl, u = (np.array([x]) for x in (20.0, 40.0, 10.0, 3000.0))
-    rows = [("barrier", barriers.ncbf(v, z, vl, P), P.K)]
-    qp = assemble(v, u, rows, barriers.clf(v, P), P)
-    Ps, qs, Gs, hs = qp.matrices(0)
+    qp = SafetyFilter("ncbf", None, True, params=P).problem(20.0, 40.0, 10.0, 3000.0)
+    Ps, qs, Gs, hs = qp.matrices()
     Pn, qn, Gn, hn = newton_matrices(Ps, qs, Gs, hs, P.M)
     np.testing.assert_allclose(np.diag(Pn), [2.0 / P.M**2, 2.0 * P.p])
     rng = np.random.default_rng(0)

@@ -107,7 +107,10 @@ def test_backend_that_agrees_on_infeasibility_is_not_a_failure(params):
 @pytest.mark.parametrize(
     ("kwargs", "match"),
     [
-        ({"barrier": "cbf"}, r"unknown barrier 'cbf'; valid choices are \['ncbf', 'hocbf'"),
+        (
+            {"barrier": "cbf"},
+            r"unknown barrier 'cbf'; valid choices are \['headway', 'hocbf', 'ncbf'",
+        ),
         ({"guard": "brake"}, r"unknown guard 'brake'; valid choices are \['braking', None\]"),
         ({"solver": "gurobi_typo"}, r"unknown solver 'gurobi_typo'; valid choices"),
         ({"clf": "yes"}, r"clf='yes' is invalid"),

@@ -1,0 +1,327 @@
+"""The per-step QP of the paper (eq. 36) in scaled units, and its exact solution.
+
+Decision ``x = (a, delta)``: ``a = u / M`` [m/s^2] and the CLF slack ``delta``
+[m^2/s^3]; cost ``(a - a_ref)^2 + p delta^2``. In these units the problem is well
+conditioned (in newtons ``P = diag(2/M^2, 2p)`` is not; docs/design.md, "Scaled units
+and conditioning").
+Rows, all linear in ``a``:
+
+* input limits ``-cd g <= a <= ca g``;
+* speed limits ``Fr/M - (v - vmin) <= a <= Fr/M + (vmax - v)``;
+* each safety row (the barrier, the guard) ``c a + b >= 0`` with ``c = M Lg h`` and
+  ``b = Lf h + gain h``;
+* the CLF row ``w a + e <= delta`` with ``w = M Lg V`` and ``e = Lf V + chi3 V``.
+
+With ``delta* = max(0, w a + e)`` eliminated the cost is a convex function of ``a``
+alone, so the optimum is the clamp of its unconstrained minimiser ``a*`` onto the
+interval the rows leave (:func:`solve`). When that interval is empty the documented
+fallback applies: the input limits are never broken and the safety rows outrank the
+speed rows (:func:`fallback`).
+
+Row codes (:data:`LABELS`) name the binding row of each solution (``active``): a bound
+set by several rows keeps the first in the order input, speed, barrier, guard.
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+from typing import Any, NamedTuple
+
+from numba import njit, prange
+
+from ncbf_gym.core import clf
+from ncbf_gym.core.model import resistance
+
+__all__ = [
+    "LABELS",
+    "NONE",
+    "INPUT",
+    "SPEED",
+    "BARRIER",
+    "GUARD",
+    "CLF",
+    "Spec",
+    "ROW_FIELDS",
+    "rows",
+    "interval",
+    "unconstrained",
+    "fallback",
+    "solve_rows",
+    "problem_rows",
+    "Kernels",
+    "kernels",
+]
+
+NONE, INPUT, SPEED, BARRIER, GUARD, CLF = range(6)
+LABELS = ("none", "input", "speed", "barrier", "guard", "clf")
+"""``LABELS[code]``: the name of a binding row (``clf``: only the CLF moved the input)."""
+
+_INF = math.inf
+
+
+class Spec(NamedTuple):
+    """What a filter chose, beside its barrier and guard functions.
+
+    Attributes:
+        barrier_gain: Class-K gain of the barrier row [1/s].
+        guard_gain: Class-K gain of the guard row [1/s].
+        use_barrier: Whether the barrier adds a row.
+        use_guard: Whether the guard adds a row.
+        use_clf: Whether the relaxed CLF row is on.
+        use_speed: Whether the speed rows are on (off only for feasibility analysis).
+    """
+
+    barrier_gain: float
+    guard_gain: float
+    use_barrier: bool
+    use_guard: bool
+    use_clf: bool
+    use_speed: bool = True
+
+
+ROW_FIELDS = (
+    "a_ref",
+    "input_lo",
+    "input_hi",
+    "speed_lo",
+    "speed_hi",
+    "barrier_c",
+    "barrier_b",
+    "guard_c",
+    "guard_b",
+    "clf_w",
+    "clf_e",
+    "barrier",
+    "guard",
+)
+"""The fields of :func:`rows`, in order (the columns of :func:`rows_many`)."""
+
+
+@njit(cache=True)
+def rows(spec, m, v, z, v_lead, u_ref, barrier, guard):
+    """The rows of the QP at one state, in scaled units (the fields of :data:`ROW_FIELDS`).
+
+    Args:
+        spec: The filter's :class:`Spec`.
+        m: Kernel constants (:class:`~ncbf_gym.core.model.Model`).
+        v: Speed [m/s]; ``z`` gap [m]; ``v_lead`` lead speed [m/s].
+        u_ref: Reference input [N].
+        barrier: ``(h, Lf h, Lg h)`` of the barrier at the state (a barrier's ``lie``).
+        guard: ``(h, Lf h, Lg h)`` of the guard at the state.
+
+    Returns:
+        ``(a_ref, input_lo, input_hi, speed_lo, speed_hi, barrier_c, barrier_b, guard_c,
+        guard_b, clf_w, clf_e, barrier, guard)``: accelerations in m/s^2, the safety rows'
+        ``c`` [unit of h per m/s] and ``b`` [unit of h per s], the CLF's ``w`` [m/s] and
+        ``e`` [m^2/s^3] (0 without the CLF), and the two functions' values.
+    """
+    fr_a = resistance(v, m) / m.M
+    hb, lf_b, lg_b = barrier
+    hg, lf_g, lg_g = guard
+    w = 0.0
+    e = 0.0
+    if spec.use_clf:
+        big_v, lf_v, lg_v = clf.lie(v, z, v_lead, m, None)
+        w = lg_v * m.M
+        e = lf_v + m.chi3 * big_v
+    return (
+        u_ref / m.M,
+        -m.cd * m.g,
+        m.ca * m.g,
+        fr_a - (v - m.vmin),
+        fr_a + (m.vmax - v),
+        lg_b * m.M,
+        lf_b + spec.barrier_gain * hb,
+        lg_g * m.M,
+        lf_g + spec.guard_gain * hg,
+        w,
+        e,
+        hb,
+        hg,
+    )
+
+
+@njit(cache=True)
+def _narrow(lo, hi, lo_code, hi_code, c, b, code):
+    """Narrow ``[lo, hi]`` by the row ``c a + b >= 0``; returns also whether a row with
+    ``c == 0`` holds. A bound equal to the current one keeps the earlier row's code."""
+    if c > 0.0:
+        bound = -b / c
+        if bound > lo:
+            return bound, hi, code, hi_code, True
+    elif c < 0.0:
+        bound = -b / c
+        if bound < hi:
+            return lo, bound, lo_code, code, True
+    elif b < 0.0:
+        return lo, hi, lo_code, hi_code, False
+    return lo, hi, lo_code, hi_code, True
+
+
+@njit(cache=True)
+def _safety(lo, hi, lo_code, hi_code, r, spec):
+    """:func:`_narrow` by the barrier row, then the guard row, of the rows ``r``."""
+    ok_b = True
+    ok_g = True
+    if spec.use_barrier:
+        lo, hi, lo_code, hi_code, ok_b = _narrow(lo, hi, lo_code, hi_code, r[5], r[6], BARRIER)
+    if spec.use_guard:
+        lo, hi, lo_code, hi_code, ok_g = _narrow(lo, hi, lo_code, hi_code, r[7], r[8], GUARD)
+    return lo, hi, lo_code, hi_code, ok_b and ok_g
+
+
+@njit(cache=True)
+def interval(r, spec):
+    """The interval ``[lo, hi]`` of ``a`` [m/s^2] that the rows ``r`` leave.
+
+    Returns:
+        ``(lo, hi, lo_code, hi_code, rows_ok)``: the bounds, the codes of the rows that
+        set them, and whether every safety row with ``c == 0`` holds. The QP is
+        feasible iff ``lo <= hi and rows_ok``.
+    """
+    lo, lo_code = (r[3], SPEED) if spec.use_speed and r[3] > r[1] else (r[1], INPUT)
+    hi, hi_code = (r[4], SPEED) if spec.use_speed and r[4] < r[2] else (r[2], INPUT)
+    return _safety(lo, hi, lo_code, hi_code, r, spec)
+
+
+@njit(cache=True)
+def unconstrained(r, spec, m) -> float:
+    """The minimiser ``a*`` [m/s^2] of the cost over ``a`` with ``delta* = max(0, w a + e)``:
+    ``a_ref`` where the CLF row is slack there, else ``(a_ref - p w e) / (1 + p w^2)``."""
+    a_ref, w, e = r[0], r[9], r[10]
+    if spec.use_clf and w * a_ref + e > 0:
+        pw = m.p * w
+        return (a_ref - pw * e) / (1.0 + pw * w)
+    return a_ref
+
+
+@njit(cache=True)
+def _clamp(a_star, a_ref, lo, hi, lo_code, hi_code):
+    """``a*`` clamped onto ``[lo, hi]``, with the code of the binding row."""
+    if a_star < lo:
+        return lo, lo_code
+    if a_star > hi:
+        return hi, hi_code
+    return a_star, (CLF if a_star != a_ref else NONE)
+
+
+@njit(cache=True)
+def fallback(r, spec, a_star):
+    """The input of an infeasible QP and its code (docs/design.md, "Fallback when the
+    interval is empty").
+
+    First the speed rows are dropped: if the safety rows and the input limits still leave
+    an interval, ``a*`` clamped onto it is used. Otherwise the input is the one nearest to
+    what the safety rows ask for, within the input limits: maximum braking when they ask
+    for more braking than physics allows (code ``INPUT``). A safety row without ``a`` in
+    it (``c == 0``) that fails cannot be helped by any input and is left out.
+    """
+    in_lo, in_hi = r[1], r[2]
+    lo, hi, lo_code, hi_code, _ = _safety(in_lo, in_hi, INPUT, INPUT, r, spec)
+    if lo <= hi:
+        return _clamp(a_star, r[0], lo, hi, lo_code, hi_code)
+    lo, hi, _, _, _ = _safety(-_INF, _INF, NONE, NONE, r, spec)
+    target = (hi if hi < in_lo else lo) if lo <= hi else hi
+    return min(max(target, in_lo), in_hi), INPUT
+
+
+@njit(cache=True)
+def solve_rows(r, spec, m, u_ref):
+    """The exact solution of the QP of the rows ``r`` (of :func:`rows` at ``u_ref`` [N]).
+
+    Returns:
+        ``(u, feasible, slack, barrier, guard, code)``: the safe input [N] (``u_ref``
+        itself where the solution leaves it), whether the QP was feasible (else the
+        :func:`fallback` was applied), the CLF slack [m^2/s^3], the barrier's and the
+        guard's values, and the :data:`LABELS` code of the binding row.
+    """
+    a_star = unconstrained(r, spec, m)
+    lo, hi, lo_code, hi_code, rows_ok = interval(r, spec)
+    feasible = lo <= hi and rows_ok
+    if feasible:
+        a, code = _clamp(a_star, r[0], lo, hi, lo_code, hi_code)
+    else:
+        a, code = fallback(r, spec, a_star)
+    slack = max(0.0, r[9] * a + r[10]) if spec.use_clf else 0.0
+    a = min(max(a, r[1]), r[2])
+    return (u_ref if a == r[0] else a * m.M), feasible, slack, r[11], r[12], code
+
+
+@njit(cache=True)
+def problem_rows(r, spec, m, out, i) -> None:
+    """The rows ``r`` into ``out[:13, i]``, then ``a*`` of :func:`unconstrained` and
+    ``lo, hi, lo_code, hi_code, rows_ok`` of :func:`interval` into ``out[13:19, i]``: the
+    problem the numeric backends receive."""
+    for j in range(len(ROW_FIELDS)):
+        out[j, i] = r[j]
+    lo, hi, lo_code, hi_code, rows_ok = interval(r, spec)
+    out[13, i] = unconstrained(r, spec, m)
+    out[14, i] = lo
+    out[15, i] = hi
+    out[16, i] = lo_code
+    out[17, i] = hi_code
+    out[18, i] = rows_ok
+
+
+class Kernels(NamedTuple):
+    """The compiled paths of one (barrier, guard) pair; every call takes
+    ``(kb, kg, spec, m, ...)``: the barrier's and the guard's option vectors, the
+    :class:`Spec` and the :class:`~ncbf_gym.core.model.Model`.
+
+    Attributes:
+        solve: ``solve(kb, kg, spec, m, v, z, v_lead, u_ref)`` -> :func:`solve_rows`'s
+            tuple, for one state of floats.
+        solve_many: ``solve_many(kb, kg, spec, m, v, z, v_lead, u_ref, out_f, out_code)``
+            over flat arrays, one thread: ``out_f`` (``(5, n)``) gets ``u, feasible,
+            slack, barrier, guard`` by row, ``out_code`` (``n`` int64) the codes.
+        solve_many_threads: The same on numba's threads.
+        rows_many: ``rows_many(kb, kg, spec, m, v, z, v_lead, u_ref, out)``: the
+            :func:`problem_rows` of each state into ``out`` (``(19, n)``).
+    """
+
+    solve: Any
+    solve_many: Any
+    solve_many_threads: Any
+    rows_many: Any
+
+
+@functools.cache
+def kernels(barrier_lie: Any, guard_lie: Any) -> Kernels:
+    """The compiled paths of the barrier and guard whose ``lie`` functions are given.
+
+    Every formula is in the cached kernels above and in the two ``lie`` functions; these
+    are the thin loops that call them, specialised to the pair (numba's cache cannot
+    keep functions that take other compiled functions as arguments, so they are compiled
+    once per process and pair, in a fraction of a second).
+    """
+
+    @njit
+    def solve(kb, kg, spec, m, v, z, v_lead, u_ref):
+        bar = barrier_lie(v, z, v_lead, m, kb)
+        grd = guard_lie(v, z, v_lead, m, kg)
+        return solve_rows(rows(spec, m, v, z, v_lead, u_ref, bar, grd), spec, m, u_ref)
+
+    @njit
+    def solve_many(kb, kg, spec, m, v, z, v_lead, u_ref, out_f, out_code):
+        for i in range(v.size):
+            res = solve(kb, kg, spec, m, v[i], z[i], v_lead[i], u_ref[i])
+            out_f[0, i], out_f[1, i], out_f[2, i], out_f[3, i], out_f[4, i] = res[:5]
+            out_code[i] = res[5]
+
+    @njit(parallel=True)
+    def solve_many_threads(kb, kg, spec, m, v, z, v_lead, u_ref, out_f, out_code):
+        for i in prange(v.size):
+            res = solve(kb, kg, spec, m, v[i], z[i], v_lead[i], u_ref[i])
+            out_f[0, i], out_f[1, i], out_f[2, i], out_f[3, i], out_f[4, i] = res[:5]
+            out_code[i] = res[5]
+
+    @njit
+    def rows_many(kb, kg, spec, m, v, z, v_lead, u_ref, out):
+        for i in range(v.size):
+            bar = barrier_lie(v[i], z[i], v_lead[i], m, kb)
+            grd = guard_lie(v[i], z[i], v_lead[i], m, kg)
+            r = rows(spec, m, v[i], z[i], v_lead[i], u_ref[i], bar, grd)
+            problem_rows(r, spec, m, out, i)
+
+    return Kernels(solve, solve_many, solve_many_threads, rows_many)
