@@ -341,7 +341,8 @@ def filter_check(
     seed: int = 0,
     guards: Sequence[str | None] = (None, "braking"),
 ) -> dict[str, dict[str, int]]:
-    """The NCBF as a FILTER in front of a full-throttle policy (DESIGN.md section 2).
+    """The NCBF as a FILTER in front of a full-throttle policy (docs/design.md, "The NCBF as
+    a filter: reference numbers").
 
     ``episodes`` episodes of 30 s with the nominal input ``u_ref = ca M g`` (full
     throttle), a lead at constant ``vf``, ``z(0) = z0`` and ``v(0) ~ U[0, 30]`` m/s,

@@ -11,7 +11,8 @@ Each step: the policy's action -> force ``u_nominal`` [N] -> ``SafetyFilter.cert
 passed on unchanged, bit for bit; a corrected one is passed as float64, so that the force
 the environment applies equals ``u_safe`` to ~1e-12 N.
 
-Per-step ``info`` keys (DESIGN.md section 4; all numeric or bool except the two strings):
+Per-step ``info`` keys (docs/design.md, "Info keys and the safety record"; all numeric or
+bool except the two strings):
 
 =========================== ================================================================
 key                         meaning

@@ -155,7 +155,8 @@ def test_bad_input_raises_a_clear_error(args, match):
 
 # ---------------------------------------------------------------------- safety counts
 def test_paper_ncbf_alone_is_not_a_safe_filter_but_the_braking_guard_is(params):
-    """DESIGN.md section 2: an independent implementation found 64 of 400 collisions."""
+    """docs/design.md, "The NCBF as a filter: reference numbers": 76 of 400 collisions without
+    the guard (an independent implementation found 64 of 400), none with it."""
     check = filter_check(params, episodes=400, seed=0)
     paper, guarded = check["guard=None"], check["guard=braking"]
     assert paper["collisions"] > 20 and paper["violations"] >= paper["collisions"]

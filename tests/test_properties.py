@@ -9,7 +9,7 @@ Properties, for every certified input:
   optimal: no input of the feasible interval has a lower cost (analytic), and a numeric
   backend's input is within :data:`ncbf_gym.qp.OPTIMALITY_TOL` of the exact one;
 * where the QP is infeasible ``feasible`` is False, ``status`` is ``infeasible`` and the
-  input is the documented fallback (DESIGN.md section 2);
+  input is the documented fallback (docs/design.md, "Fallback when the interval is empty");
 * the batched and the scalar filters agree bit for bit, and so do ACCVectorEnv +
   VectorSafetyFilterWrapper and SafetyFilterWrapper(ACCEnv).
 """
@@ -91,9 +91,9 @@ def _cost(qp, i, a):
 
 
 def _expected_fallback(qp, i) -> float:
-    """DESIGN.md section 2: drop the speed rows; if the safety rows and the input limits
-    still leave an interval, clamp into it; else the input nearest what the safety rows
-    ask for, within the input limits [m/s^2]."""
+    """docs/design.md, "Fallback when the interval is empty": drop the speed rows; if the
+    safety rows and the input limits still leave an interval, clamp into it; else the
+    input nearest what the safety rows ask for, within the input limits [m/s^2]."""
     a_star = qp.unconstrained()[i]
     lo2, hi2, *_ = qp.interval(speed=False)
     if lo2[i] <= hi2[i]:

@@ -94,7 +94,8 @@ def test_in_capability_profiles():
 
 @pytest.mark.parametrize("profile", ["stop_and_go", "constant"])
 def test_paper_ncbf_without_guard_reports_its_collisions(profile):
-    """guard=None is the paper's NCBF alone: not safe against full throttle (DESIGN.md §2).
+    """guard=None is the paper's NCBF alone: not safe against full throttle (docs/design.md,
+    "The NCBF alone is not a safe filter").
 
     ``_run`` checks every episode's reported totals against the env's own collisions and
     costs; here the collisions are also expected to happen.
