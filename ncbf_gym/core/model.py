@@ -26,6 +26,7 @@ __all__ = [
     "resistance",
     "drift",
     "accel",
+    "rk4_substep",
     "rk4_period",
     "resistance_many",
     "step_many",
@@ -124,8 +125,35 @@ def accel(v: float, u: float, m: Model) -> float:
 
 
 @njit(cache=True)
+def rk4_substep(v: float, u: float, h: float, m: Model) -> tuple[float, float]:
+    """One classical RK4 substep of ``h`` [s] from speed ``v`` [m/s] under force ``u`` [N].
+
+    Returns:
+        ``(v_next, distance)`` [m/s, m]. A car at rest stays at rest while ``u <= r0``
+        (static friction); a car that would pass ``v = 0`` halts after ``v / |a|`` at the
+        substep's first-stage deceleration ``a``.
+    """
+    if v <= 0.0 and u <= m.r0:
+        return 0.0, 0.0
+    hh = 0.5 * h
+    h6 = h / 6.0
+    k1 = accel(v, u, m)
+    v2 = v + hh * k1
+    k2 = accel(v2, u, m)
+    v3 = v + hh * k2
+    k3 = accel(v3, u, m)
+    v4 = v + h * k3
+    k4 = accel(v4, u, m)
+    v_new = v + h6 * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+    if v_new < 0.0:
+        t_stop = min(max(v / -min(k1, -1e-12), 0.0), h)
+        return 0.0, 0.5 * v * t_stop
+    return v_new, h6 * (v + 2.0 * v2 + 2.0 * v3 + v4)
+
+
+@njit(cache=True)
 def rk4_period(v: float, u: float, dt: float, substeps: int, m: Model) -> tuple[float, float]:
-    """One zero-order-hold period of ``dt`` [s] on ``substeps`` RK4 substeps.
+    """One zero-order-hold period of ``dt`` [s] on ``substeps`` equal :func:`rk4_substep`.
 
     Args:
         v: Speed at the start [m/s].
@@ -139,28 +167,10 @@ def rk4_period(v: float, u: float, dt: float, substeps: int, m: Model) -> tuple[
         travelled [m].
     """
     h = dt / substeps
-    hh = 0.5 * h
-    h6 = h / 6.0
     dist = 0.0
     for _ in range(substeps):
-        if v <= 0.0 and u <= m.r0:
-            v = 0.0  # static friction holds the car at rest
-            continue
-        k1 = accel(v, u, m)
-        v2 = v + hh * k1
-        k2 = accel(v2, u, m)
-        v3 = v + hh * k2
-        k3 = accel(v3, u, m)
-        v4 = v + h * k3
-        k4 = accel(v4, u, m)
-        v_new = v + h6 * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
-        d_new = h6 * (v + 2.0 * v2 + 2.0 * v3 + v4)
-        if v_new < 0.0:  # halts inside the substep: after v / |a| at the local rate
-            t_stop = min(max(v / -min(k1, -1e-12), 0.0), h)
-            d_new = 0.5 * v * t_stop
-            v_new = 0.0
-        v = v_new
-        dist += d_new
+        v, d = rk4_substep(v, u, h, m)
+        dist += d
     return v, dist
 
 
@@ -172,15 +182,33 @@ def resistance_many(v: np.ndarray, m: Model, out: np.ndarray) -> None:
 
 
 @njit(cache=True)
+def _periods(v, u, dt, substeps, m, v_out, dist_out, lo, hi) -> None:
+    """:func:`rk4_period` of the states ``lo:hi``, substep by substep over all of them (the
+    states are independent, so the CPU overlaps them; the same operations per state)."""
+    h = dt / substeps
+    for i in range(lo, hi):
+        v_out[i] = v[i]
+        dist_out[i] = 0.0
+    for _ in range(substeps):
+        for i in range(lo, hi):
+            v_out[i], d = rk4_substep(v_out[i], u[i], h, m)
+            dist_out[i] += d
+
+
+@njit(cache=True)
 def step_many(v, u, dt, substeps, m, v_out, dist_out) -> None:
     """:func:`rk4_period` of each state of the flat arrays ``v``, ``u`` [m/s, N], one
     thread, into ``v_out`` [m/s] and ``dist_out`` [m]."""
-    for i in range(v.size):
-        v_out[i], dist_out[i] = rk4_period(v[i], u[i], dt, substeps, m)
+    _periods(v, u, dt, substeps, m, v_out, dist_out, 0, v.size)
+
+
+CHUNK = 1024
+"""States per task of the threaded loops."""
 
 
 @njit(cache=True, parallel=True)
 def step_many_threads(v, u, dt, substeps, m, v_out, dist_out) -> None:
-    """:func:`step_many` on numba's threads (for batches of :data:`THREADS_FROM` or more)."""
-    for i in prange(v.size):
-        v_out[i], dist_out[i] = rk4_period(v[i], u[i], dt, substeps, m)
+    """:func:`step_many` on numba's threads, in chunks of :data:`CHUNK` states."""
+    n = v.size
+    for c in prange((n + CHUNK - 1) // CHUNK):
+        _periods(v, u, dt, substeps, m, v_out, dist_out, c * CHUNK, min(n, (c + 1) * CHUNK))
