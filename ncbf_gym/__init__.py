@@ -8,6 +8,7 @@ from ncbf_gym.envs.vector import ACCVectorEnv
 from ncbf_gym.errors import (
     ConfigError,
     InputError,
+    MissingRecordError,
     NCBFError,
     SolverError,
     SolverUnavailableError,
@@ -35,5 +36,6 @@ __all__ = [
     "InputError",
     "SolverError",
     "SolverUnavailableError",
+    "MissingRecordError",
     "__version__",
 ]

@@ -13,6 +13,7 @@ __all__ = [
     "InputError",
     "SolverError",
     "SolverUnavailableError",
+    "MissingRecordError",
 ]
 
 
@@ -34,3 +35,12 @@ class SolverError(NCBFError, RuntimeError):
 
 class SolverUnavailableError(SolverError, ImportError):
     """A QP backend was requested that is not installed; the message says what to install."""
+
+
+class MissingRecordError(NCBFError, KeyError):
+    """A consumer read a key of the safety record from an ``info`` that has none: the env
+    is not wrapped by a safety filter. The message names the key."""
+
+    def __str__(self) -> str:
+        # KeyError's own str() would show the message as a quoted repr.
+        return str(self.args[0]) if self.args else ""

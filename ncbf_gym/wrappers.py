@@ -11,65 +11,28 @@ Each step: the policy's action -> force ``u_nominal`` [N] -> ``SafetyFilter.cert
 passed on unchanged, bit for bit; a corrected one is passed as float64, so that the force
 the environment applies equals ``u_safe`` to ~1e-12 N.
 
-Per-step ``info`` keys (DESIGN.md section 4; all numeric or bool except the two strings):
-
-=========================== ================================================================
-key                         meaning
-=========================== ================================================================
-``safety/u_nominal``        force the policy asked for [N] (may lie outside the limits)
-``safety/u_safe``           certified force [N], always within ``[-cd M g, ca M g]``
-``safety/action_safe``      action passed to the environment [-]
-``safety/intervened``       ``|u_safe - u_nominal| > INTERVENTION_TOL`` (1e-2 N)
-``safety/correction``       ``u_safe - u_nominal`` [N]
-``safety/feasible``         whether the QP had a feasible point
-``safety/fallback``         whether the infeasible-QP fallback was applied
-``safety/barrier``          barrier value (``Theta``, ``psi1``, ``h`` or ``z - a0``)
-``safety/guard``            braking-guard value ``h_b`` [m] (computed even when it is off)
-``safety/slack``            CLF slack [m^2/s^3] (0 without the CLF)
-``safety/active``           binding constraint (str): barrier, guard, input, speed, clf, none
-``safety/solver_status``    solver status (str): optimal, solved, infeasible, failed: ...
-``safety/solve_time``       solve wall time [s] with ``time_solver=True``, else 0.0
-=========================== ================================================================
-
-Episode totals, as running totals of the episode so far on every step, so that the last
+The record each step writes into ``info`` (the per-step ``safety/...`` keys and the running
+episode totals, with their units and types) and the JSON lines of the intervention log are
+defined in :mod:`ncbf_gym.record`, the one place that lists them; consumers read them
+through it (:func:`ncbf_gym.record.read`, :data:`ncbf_gym.record.INTERVENED`, ...). The
+episode totals are running totals of the episode so far, on every step, so that the last
 step of an episode carries them whatever ends it (termination, a ``TimeLimit`` inside or
 outside this wrapper), for ``gymnasium.wrappers.RecordEpisodeStatistics`` and
-``stable_baselines3.common.monitor.Monitor(env, info_keywords=EPISODE_KEYS)``:
-
-================================== =========================================================
-key                                meaning
-================================== =========================================================
-``safety/episode_steps``           steps so far
-``safety/episode_interventions``   steps with ``safety/intervened``
-``safety/episode_intervention_rate`` interventions / steps
-``safety/episode_infeasible``      steps whose QP was infeasible
-``safety/episode_fallbacks``       steps where the fallback was applied
-``safety/episode_solver_failures`` steps whose numeric backend failed (``solver_status``
-                                   ``failed: ...``; the exact solution was applied)
-``safety/episode_mean_correction`` mean ``|u_safe - u_nominal|`` over the steps [N]
-``safety/episode_max_correction``  largest ``|u_safe - u_nominal|`` [N]
-``safety/episode_violations``      steps that ended with ``z < a0``
-``safety/episode_collision``       whether ``z <= 0`` was reached (bool)
-``safety/episode_min_gap``         smallest gap, the start included [m]
-================================== =========================================================
+``stable_baselines3.common.monitor.Monitor(env, info_keywords=EPISODE_KEYS)``.
 
 With ``log_path``, every step where the filter intervened or the QP was infeasible is
-appended to that file as one JSON object per line, flat keys: ``episode`` (0 for the first
-reset), ``step`` (index in the episode), ``time`` [s], ``v``, ``z``, ``v_lead`` (the state
-that was certified), ``u_nominal``, ``u_safe``, ``correction`` [N], ``active``,
-``feasible``, ``fallback``, ``status``, ``barrier``, ``guard``, ``slack``. It is readable
-with ``pandas.read_json(path, lines=True)``. Give each environment its own file.
+appended to that file as one JSON object per line (:data:`ncbf_gym.record.LOG_FIELDS`),
+readable with ``pandas.read_json(path, lines=True)``. Give each environment its own file.
 
 Bad input: a NaN or infinite action, or one that is not a single number, raises
 ``InputError``. An action outside the Box is certified like any other: its force lies
-outside the input limits, the filter clips it (``safety/active == "input"``) and the step
-counts as an intervention.
+outside the input limits, the filter clips it (:data:`~ncbf_gym.record.ACTIVE` is
+``"input"``) and the step counts as an intervention.
 """
 
 from __future__ import annotations
 
 import inspect
-import json
 import math
 import os
 from typing import Any
@@ -78,11 +41,13 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
+from ncbf_gym import record
 from ncbf_gym.actions import ForceMap, scalar_action
 from ncbf_gym.errors import ConfigError, InputError
 from ncbf_gym.filter import INTERVENTION_TOL, FilterResult, SafetyFilter
 from ncbf_gym.params import ACCParams
 from ncbf_gym.qp import QPBackend
+from ncbf_gym.record import EPISODE_KEYS, STEP_KEYS, EpisodeTotals, VectorTotals
 from ncbf_gym.scalar import stack
 
 __all__ = [
@@ -93,49 +58,7 @@ __all__ = [
     "EPISODE_KEYS",
 ]
 
-STEP_KEYS = (
-    "safety/u_nominal",
-    "safety/u_safe",
-    "safety/action_safe",
-    "safety/intervened",
-    "safety/correction",
-    "safety/feasible",
-    "safety/fallback",
-    "safety/barrier",
-    "safety/guard",
-    "safety/slack",
-    "safety/active",
-    "safety/solver_status",
-    "safety/solve_time",
-)
-"""The per-step ``info`` keys the wrapper writes."""
-
-EPISODE_KEYS = (
-    "safety/episode_steps",
-    "safety/episode_interventions",
-    "safety/episode_intervention_rate",
-    "safety/episode_infeasible",
-    "safety/episode_fallbacks",
-    "safety/episode_solver_failures",
-    "safety/episode_mean_correction",
-    "safety/episode_max_correction",
-    "safety/episode_violations",
-    "safety/episode_collision",
-    "safety/episode_min_gap",
-)
-"""The episode-total ``info`` keys (running totals), e.g. for ``Monitor(info_keywords=...)``."""
-
 _FILTER_OPTIONS = ("hocbf_gains", "headway_time", "headway_gain", "guard_gain", "on_failure")
-_TOTALS = (
-    "steps",
-    "interventions",
-    "infeasible",
-    "fallbacks",
-    "solver_failures",
-    "sum_abs",
-    "max_abs",
-    "violations",
-)
 _LOOP_ENVS = 24
 """Up to this many environments, the vector wrapper certifies them one by one in floats."""
 WRAPPER_OPTIONS = ("barrier", "guard", "clf", "solver", "log_path", "time_solver", *_FILTER_OPTIONS)
@@ -247,11 +170,10 @@ class SafetyFilterWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         self._expected = f"an action in [{lo}, {hi}]"
         self._shape = env.action_space.shape
         self._inner = unwrapped
-        self._a0 = params.a0  # [m]
         self._bind_solver()
         self.episode = -1  # index of the current episode (0 after the first reset)
         self._k = 0  # step index within the episode
-        self._reset_totals(math.inf)
+        self._totals = EpisodeTotals(params.a0)
 
     # ------------------------------------------------------------------ mapping
     def action_to_force(self, action: float) -> float:
@@ -263,35 +185,10 @@ class SafetyFilterWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         return self.force_map.action(float(u), clip=True)
 
     # ------------------------------------------------------------------ episode totals
-    def _reset_totals(self, gap: float) -> None:
-        self._steps = 0
-        self._interventions = 0
-        self._infeasible = 0
-        self._fallbacks = 0
-        self._solver_failures = 0
-        self._sum_abs = 0.0  # [N]
-        self._max_abs = 0.0  # [N]
-        self._violations = 0
-        self._collision = False
-        self._min_gap = gap  # [m]
-
     @property
     def episode_statistics(self) -> dict[str, float | int | bool]:
         """The episode totals so far (the ``EPISODE_KEYS`` of ``info``)."""
-        n = self._steps
-        return {
-            "safety/episode_steps": n,
-            "safety/episode_interventions": self._interventions,
-            "safety/episode_intervention_rate": self._interventions / n if n else 0.0,
-            "safety/episode_infeasible": self._infeasible,
-            "safety/episode_fallbacks": self._fallbacks,
-            "safety/episode_solver_failures": self._solver_failures,
-            "safety/episode_mean_correction": self._sum_abs / n if n else 0.0,
-            "safety/episode_max_correction": self._max_abs,
-            "safety/episode_violations": self._violations,
-            "safety/episode_collision": self._collision,
-            "safety/episode_min_gap": self._min_gap,
-        }
+        return self._totals.as_dict()
 
     # ------------------------------------------------------------------ API
     def reset(
@@ -300,7 +197,7 @@ class SafetyFilterWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         obs, info = self.env.reset(seed=seed, options=options)
         self.episode += 1
         self._k = 0
-        self._reset_totals(float(self.env.unwrapped.acc_state[1]))
+        self._totals.restart(float(self.env.unwrapped.acc_state[1]))
         return obs, info
 
     def step(self, action: Any) -> tuple[Any, float, bool, bool, dict[str, Any]]:
@@ -338,7 +235,7 @@ class SafetyFilterWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
             obs, reward, terminated, truncated, info = self.env.step(
                 np.array([a_safe]) if self._shape == (1,) else np.full(self._shape, a_safe)
             )
-        if "safety/u_safe" in info:
+        if record.has_record(info):
             raise ConfigError(
                 "the env's info already has safety/ keys: is there a second safety filter "
                 "inside this SafetyFilterWrapper?"
@@ -346,47 +243,25 @@ class SafetyFilterWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         correction = u_safe - u_nom
         abs_corr = abs(correction)
         intervened = abs_corr > INTERVENTION_TOL
-        z_next = float(inner.acc_state[1])
-        n = self._steps = self._steps + 1
-        self._interventions += intervened
-        self._infeasible += not feasible
-        self._fallbacks += fallback
-        self._solver_failures += failed
-        self._sum_abs += abs_corr
-        if abs_corr > self._max_abs:
-            self._max_abs = abs_corr
-        if z_next < self._a0:
-            self._violations += 1
-        if z_next <= 0.0:
-            self._collision = True
-        if z_next < self._min_gap:
-            self._min_gap = z_next
-        # One store per key (the step record, then episode_statistics inline): faster
-        # than building a dict of them and updating info.
-        info["safety/u_nominal"] = u_nom
-        info["safety/u_safe"] = u_safe
-        info["safety/action_safe"] = a_safe
-        info["safety/intervened"] = intervened
-        info["safety/correction"] = correction
-        info["safety/feasible"] = feasible
-        info["safety/fallback"] = fallback
-        info["safety/barrier"] = barrier
-        info["safety/guard"] = guard
-        info["safety/slack"] = slack
-        info["safety/active"] = active
-        info["safety/solver_status"] = status
-        info["safety/solve_time"] = solve_time
-        info["safety/episode_steps"] = n
-        info["safety/episode_interventions"] = self._interventions
-        info["safety/episode_intervention_rate"] = self._interventions / n
-        info["safety/episode_infeasible"] = self._infeasible
-        info["safety/episode_fallbacks"] = self._fallbacks
-        info["safety/episode_solver_failures"] = self._solver_failures
-        info["safety/episode_mean_correction"] = self._sum_abs / n
-        info["safety/episode_max_correction"] = self._max_abs
-        info["safety/episode_violations"] = self._violations
-        info["safety/episode_collision"] = self._collision
-        info["safety/episode_min_gap"] = self._min_gap
+        totals = self._totals
+        totals.add(intervened, feasible, fallback, failed, abs_corr, float(inner.acc_state[1]))
+        record.write_step(
+            info,
+            u_nom,
+            u_safe,
+            a_safe,
+            intervened,
+            correction,
+            feasible,
+            fallback,
+            barrier,
+            guard,
+            slack,
+            active,
+            status,
+            solve_time,
+        )
+        totals.write(info)
         if self.log_path is not None and (intervened or not feasible):
             self._log(v, z, v_lead, info)
         self._k += 1
@@ -396,25 +271,9 @@ class SafetyFilterWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
     def _log(self, v: float, z: float, v_lead: float, info: dict[str, Any]) -> None:
         if self._log_file is None:
             self._log_file = open(self.log_path, "a", encoding="utf-8", buffering=1)
-        record = {
-            "episode": self.episode,
-            "step": self._k,
-            "time": self._k * self.params.dt,
-            "v": v,
-            "z": z,
-            "v_lead": v_lead,
-            "u_nominal": info["safety/u_nominal"],
-            "u_safe": info["safety/u_safe"],
-            "correction": info["safety/correction"],
-            "active": info["safety/active"],
-            "feasible": info["safety/feasible"],
-            "fallback": info["safety/fallback"],
-            "status": info["safety/solver_status"],
-            "barrier": info["safety/barrier"],
-            "guard": info["safety/guard"],
-            "slack": info["safety/slack"],
-        }
-        self._log_file.write(json.dumps(record) + "\n")
+        k = self._k
+        line = record.log_line(self.episode, k, k * self.params.dt, v, z, v_lead, info)
+        self._log_file.write(line)
 
     def close(self) -> None:
         if self._log_file is not None:
@@ -515,11 +374,12 @@ class VectorSafetyFilterWrapper(gym.vector.VectorWrapper):
     v_lead)``), ``params`` and ``autoreset_mask`` (which environments its next step resets),
     such as :class:`~ncbf_gym.envs.vector.ACCVectorEnv`, with next-step autoreset. Each
     environment's action is certified exactly as :class:`SafetyFilterWrapper` certifies it
-    (the same filter, the same numbers), and ``info`` gets the same ``safety/...`` keys
-    (:data:`STEP_KEYS` and the running :data:`EPISODE_KEYS`) as arrays of shape
-    ``(num_envs,)`` with the masks ``"_safety/..."`` of Gymnasium's vector ``info``: an
-    environment that this step resets has no filter record (mask False) and starts new
-    episode totals. When every environment stepped, the masks are one read-only array.
+    (the same filter, the same numbers), and ``info`` gets the same record
+    (:data:`~ncbf_gym.record.STEP_KEYS` and the running
+    :data:`~ncbf_gym.record.EPISODE_KEYS`) as arrays of shape ``(num_envs,)`` with the
+    masks ``"_" + key`` of Gymnasium's vector ``info``: an environment that this step
+    resets has no filter record (mask False) and starts new episode totals. When every
+    environment stepped, the masks are one read-only array.
 
     Args:
         env: The vector environment.
@@ -566,13 +426,7 @@ class VectorSafetyFilterWrapper(gym.vector.VectorWrapper):
         self.force_map = ForceMap.of(params, lo, hi)
         self._expected = f"actions in [{lo}, {hi}]"
         n = self.num_envs
-        # Counts as int64 and sums of |correction| [N] as float64, per environment.
-        self._totals = {
-            key: np.zeros(n, dtype=np.float64 if key.endswith("_abs") else np.int64)
-            for key in _TOTALS
-        }
-        self._collision = np.zeros(n, dtype=bool)
-        self._min_gap = np.full(n, math.inf)
+        self._totals = VectorTotals(n, params.a0)
         self._all_stepped = np.ones(n, dtype=bool)
         self._all_stepped.flags.writeable = False
 
@@ -607,51 +461,24 @@ class VectorSafetyFilterWrapper(gym.vector.VectorWrapper):
         return u_nom, res, np.array(a_safe)
 
     # ------------------------------------------------------------------ totals
-    def _restart(self, idx: np.ndarray | slice, gap: np.ndarray) -> None:
-        for arr in self._totals.values():
-            arr[idx] = 0.0
-        self._collision[idx] = False
-        self._min_gap[idx] = gap
-
     @property
     def episode_statistics(self) -> dict[str, np.ndarray]:
         """The running episode totals of every environment (the ``EPISODE_KEYS``)."""
-        t = self._totals
-        steps = t["steps"]
-        if steps.all():
-            rate = t["interventions"] / steps
-            mean = t["sum_abs"] / steps
-        else:  # environments that have not stepped yet report 0
-            some = np.maximum(steps, 1)
-            rate = np.where(steps > 0, t["interventions"] / some, 0.0)
-            mean = np.where(steps > 0, t["sum_abs"] / some, 0.0)
-        return {
-            "safety/episode_steps": steps.copy(),
-            "safety/episode_interventions": t["interventions"].copy(),
-            "safety/episode_intervention_rate": rate,
-            "safety/episode_infeasible": t["infeasible"].copy(),
-            "safety/episode_fallbacks": t["fallbacks"].copy(),
-            "safety/episode_solver_failures": t["solver_failures"].copy(),
-            "safety/episode_mean_correction": mean,
-            "safety/episode_max_correction": t["max_abs"].copy(),
-            "safety/episode_violations": t["violations"].copy(),
-            "safety/episode_collision": self._collision.copy(),
-            "safety/episode_min_gap": self._min_gap.copy(),
-        }
+        return self._totals.as_dict()
 
     # ------------------------------------------------------------------ API
     def reset(
         self, *, seed: Any = None, options: dict[str, Any] | None = None
     ) -> tuple[Any, dict[str, Any]]:
         obs, info = self.env.reset(seed=seed, options=options)
-        self._restart(slice(None), np.array(self.env.unwrapped.acc_states[1]))
+        self._totals.restart(slice(None), np.array(self.env.unwrapped.acc_states[1]))
         return obs, info
 
     def reset_envs(self, mask: np.ndarray, seeds: Any = None) -> np.ndarray:
         """Reset the environments of ``mask`` now and start their episode totals anew."""
         obs = self.env.reset_envs(mask, seeds)
         mask = np.asarray(mask, dtype=bool)
-        self._restart(mask, np.array(self.env.unwrapped.acc_states[1])[mask])
+        self._totals.restart(mask, np.array(self.env.unwrapped.acc_states[1])[mask])
         return obs
 
     def step(self, actions: Any) -> tuple[Any, np.ndarray, np.ndarray, np.ndarray, dict]:
@@ -685,68 +512,48 @@ class VectorSafetyFilterWrapper(gym.vector.VectorWrapper):
             u_nom = self.force_map.force(a)  # [N]
             res = self.safety_filter.certify(v, z, v_lead, u_nom)
             a_safe = np.where(res.u == u_nom, a, self.force_map.action(res.u, clip=True))
-        u_safe = res.u
         obs, reward, terminated, truncated, info = self.env.step(a_safe.reshape(shape))
-        if "safety/u_safe" in info:
+        if record.has_record(info):
             raise ConfigError(
                 "the vector env's info already has safety/ keys: is there a second safety "
                 "filter inside this VectorSafetyFilterWrapper?"
             )
         z_next = inner.acc_states[1].copy()
-        abs_corr = np.abs(res.correction)
-        t = self._totals
         if self.safety_filter.backend is not None:  # the analytic path never fails
             failed = np.char.startswith(res.status.astype(str), "failed")
         else:
             failed = None
-        if any_reset:
-            stepped = ~resets
-            self._restart(resets, z_next[resets])
-            t["steps"] += stepped
-            t["interventions"] += res.intervened & stepped
-            t["infeasible"] += ~res.feasible & stepped
-            t["fallbacks"] += res.fallback & stepped
-            if failed is not None:
-                t["solver_failures"] += failed & stepped
-            t["sum_abs"] += np.where(stepped, abs_corr, 0.0)
-            t["max_abs"] = np.where(stepped, np.maximum(t["max_abs"], abs_corr), t["max_abs"])
-            t["violations"] += (z_next < self.params.a0) & stepped
-            self._collision |= (z_next <= 0.0) & stepped
-            self._min_gap = np.where(stepped, np.minimum(self._min_gap, z_next), self._min_gap)
-            if not stepped.any():
-                return obs, reward, terminated, truncated, info
-        else:  # every environment stepped: the same totals without the masks
-            stepped = self._all_stepped
-            t["steps"] += 1
-            t["interventions"] += res.intervened
-            t["infeasible"] += ~res.feasible
-            t["fallbacks"] += res.fallback
-            if failed is not None:
-                t["solver_failures"] += failed
-            t["sum_abs"] += abs_corr
-            np.maximum(t["max_abs"], abs_corr, out=t["max_abs"])
-            t["violations"] += z_next < self.params.a0
-            self._collision |= z_next <= 0.0
-            np.minimum(self._min_gap, z_next, out=self._min_gap)
-        record = {
-            "safety/u_nominal": u_nom,
-            "safety/u_safe": u_safe,
-            "safety/action_safe": a_safe,
-            "safety/intervened": res.intervened,
-            "safety/correction": res.correction,
-            "safety/feasible": res.feasible,
-            "safety/fallback": res.fallback,
-            "safety/barrier": res.barrier,
-            "safety/guard": res.guard,
-            "safety/slack": res.slack,
-            "safety/active": res.active,
-            "safety/solver_status": res.status,
-            "safety/solve_time": res.solve_time if self.time_solver else np.zeros(n),
-            **self.episode_statistics,
-        }
+        totals = self._totals
+        if any_reset:  # these environments start new episodes and have no record
+            stepped = where = ~resets
+            totals.restart(resets, z_next[resets])
+        else:
+            stepped, where = self._all_stepped, True
+        abs_corr = np.abs(res.correction)
+        totals.add(res.intervened, res.feasible, res.fallback, failed, abs_corr, z_next, where)
+        if any_reset and not stepped.any():
+            return obs, reward, terminated, truncated, info
+        step: dict[str, Any] = {}
+        record.write_step(
+            step,
+            u_nom,
+            res.u,
+            a_safe,
+            res.intervened,
+            res.correction,
+            res.feasible,
+            res.fallback,
+            res.barrier,
+            res.guard,
+            res.slack,
+            res.active,
+            res.status,
+            res.solve_time if self.time_solver else np.zeros(n),
+        )
+        step.update(totals.as_dict())
         # A key is present when some environment has it (Gymnasium's vector info); the
         # masks share one read-only array.
-        for key, value in record.items():
+        for key, value in step.items():
             info[key] = value
             info["_" + key] = stepped
         return obs, reward, terminated, truncated, info

@@ -1,0 +1,538 @@
+"""The safety record: what the safety filter writes into ``info``, defined once.
+
+:class:`~ncbf_gym.wrappers.SafetyFilterWrapper` writes, on every step, the per-step keys
+(:data:`STEP_FIELDS`) and the running episode totals (:data:`EPISODE_FIELDS`) into the
+step's ``info``; :class:`~ncbf_gym.wrappers.VectorSafetyFilterWrapper` writes the same keys
+as arrays of shape ``(num_envs,)``, with Gymnasium's masks ``"_" + key``. With
+``log_path``, the scalar wrapper also appends one JSON line (:data:`LOG_FIELDS`) per step
+where the filter intervened or the QP was infeasible.
+
+This module is the one definition of all three: the keys with their units, meanings and
+types (the tables below are generated from them, and so is the table of
+``docs/metrics.md``), how the episode totals update from one step (:class:`EpisodeTotals`
+for one environment, :class:`VectorTotals` for arrays of them), how a log line is written
+(:func:`log_line`), and how consumers read the record: through the key constants
+(:data:`INTERVENED`, :data:`U_SAFE`, ...) and :func:`read`, which raises a
+:class:`~ncbf_gym.errors.MissingRecordError` naming the key when an env is not filtered.
+A consumer that also runs unfiltered envs asks :func:`has_record` first.
+
+The type of a field is that of the scalar wrapper's value; the vector wrapper's arrays
+hold ``float64`` for ``float``, ``int64`` for ``int``, ``bool`` for ``bool`` and
+``object`` (Python strings) for ``str``.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from collections.abc import Mapping
+from typing import Any, NamedTuple
+
+import numpy as np
+
+from ncbf_gym.errors import ConfigError, MissingRecordError
+
+__all__ = [
+    "Field",
+    "STEP_FIELDS",
+    "EPISODE_FIELDS",
+    "LOG_FIELDS",
+    "STEP_KEYS",
+    "EPISODE_KEYS",
+    "KEYS",
+    "EpisodeTotals",
+    "VectorTotals",
+    "write_step",
+    "log_line",
+    "has_record",
+    "read",
+    "stepped",
+    "rst_table",
+    "markdown_table",
+    "markdown",
+]
+
+
+class Field(NamedTuple):
+    """One entry of the record.
+
+    Attributes:
+        name: Its key in ``info`` (or in a log line).
+        unit: Its unit (``-`` for a pure number, a flag or a name).
+        meaning: What it is.
+        dtype: The Python type of the scalar wrapper's value.
+    """
+
+    name: str
+    unit: str
+    meaning: str
+    dtype: type
+
+
+# ---------------------------------------------------------------------- per-step keys
+U_NOMINAL = "safety/u_nominal"
+U_SAFE = "safety/u_safe"
+ACTION_SAFE = "safety/action_safe"
+INTERVENED = "safety/intervened"
+CORRECTION = "safety/correction"
+FEASIBLE = "safety/feasible"
+FALLBACK = "safety/fallback"
+BARRIER = "safety/barrier"
+GUARD = "safety/guard"
+SLACK = "safety/slack"
+ACTIVE = "safety/active"
+SOLVER_STATUS = "safety/solver_status"
+SOLVE_TIME = "safety/solve_time"
+
+STEP_FIELDS = (
+    Field(U_NOMINAL, "N", "force the policy asked for (may lie outside the limits)", float),
+    Field(U_SAFE, "N", "certified force, always within [-cd M g, ca M g]", float),
+    Field(ACTION_SAFE, "-", "action passed to the environment", float),
+    Field(INTERVENED, "-", "abs(u_safe - u_nominal) > INTERVENTION_TOL (1e-2 N)", bool),
+    Field(CORRECTION, "N", "u_safe - u_nominal", float),
+    Field(FEASIBLE, "-", "whether the QP had a feasible point", bool),
+    Field(FALLBACK, "-", "whether the infeasible-QP fallback was applied", bool),
+    Field(
+        BARRIER,
+        "-, m/s or m",
+        "barrier value: Theta [-] (ncbf), psi1 [m/s] (hocbf), h [m] (headway), z - a0 [m] (none)",
+        float,
+    ),
+    Field(GUARD, "m", "braking-guard value h_b (computed even when the guard is off)", float),
+    Field(SLACK, "m^2/s^3", "CLF slack (0 without the CLF)", float),
+    Field(ACTIVE, "-", "binding constraint: barrier, guard, input, speed, clf or none", str),
+    Field(SOLVER_STATUS, "-", "solver status: optimal, solved, infeasible or failed: ...", str),
+    Field(SOLVE_TIME, "s", "solve wall time with time_solver=True, else 0.0", float),
+)
+"""The per-step keys, in the order the wrappers write them."""
+
+# ---------------------------------------------------------------------- episode totals
+EPISODE_STEPS = "safety/episode_steps"
+EPISODE_INTERVENTIONS = "safety/episode_interventions"
+EPISODE_INTERVENTION_RATE = "safety/episode_intervention_rate"
+EPISODE_INFEASIBLE = "safety/episode_infeasible"
+EPISODE_FALLBACKS = "safety/episode_fallbacks"
+EPISODE_SOLVER_FAILURES = "safety/episode_solver_failures"
+EPISODE_MEAN_CORRECTION = "safety/episode_mean_correction"
+EPISODE_MAX_CORRECTION = "safety/episode_max_correction"
+EPISODE_VIOLATIONS = "safety/episode_violations"
+EPISODE_COLLISION = "safety/episode_collision"
+EPISODE_MIN_GAP = "safety/episode_min_gap"
+
+EPISODE_FIELDS = (
+    Field(EPISODE_STEPS, "steps", "steps so far", int),
+    Field(EPISODE_INTERVENTIONS, "steps", "steps where the filter intervened", int),
+    Field(EPISODE_INTERVENTION_RATE, "-", "interventions / steps (0.0 before a step)", float),
+    Field(EPISODE_INFEASIBLE, "steps", "steps whose QP was infeasible", int),
+    Field(EPISODE_FALLBACKS, "steps", "steps where the fallback was applied", int),
+    Field(
+        EPISODE_SOLVER_FAILURES,
+        "steps",
+        "steps whose numeric backend failed (status failed: ...; the exact solution was applied)",
+        int,
+    ),
+    Field(
+        EPISODE_MEAN_CORRECTION,
+        "N",
+        "mean abs(u_safe - u_nominal) over the steps (0.0 before a step)",
+        float,
+    ),
+    Field(EPISODE_MAX_CORRECTION, "N", "largest abs(u_safe - u_nominal)", float),
+    Field(EPISODE_VIOLATIONS, "steps", "steps that ended with z < a0", int),
+    Field(EPISODE_COLLISION, "-", "whether z <= 0 was reached", bool),
+    Field(EPISODE_MIN_GAP, "m", "smallest gap z, the start included", float),
+)
+"""The episode totals: running totals of the episode so far, on every step, so that the
+last step of an episode carries them whatever ends it (termination, a ``TimeLimit`` inside
+or outside the wrapper), e.g. for ``gymnasium.wrappers.RecordEpisodeStatistics`` or
+``stable_baselines3.common.monitor.Monitor(env, info_keywords=EPISODE_KEYS)``."""
+
+STEP_KEYS = tuple(f.name for f in STEP_FIELDS)
+"""The per-step ``info`` keys the wrappers write."""
+EPISODE_KEYS = tuple(f.name for f in EPISODE_FIELDS)
+"""The episode-total ``info`` keys (running totals), e.g. for ``Monitor(info_keywords=...)``."""
+KEYS = STEP_KEYS + EPISODE_KEYS
+"""Every key of the record, in the order the wrappers write them."""
+_KEYS = frozenset(KEYS)
+
+# ---------------------------------------------------------------------- the log
+_LOG_OWN = (
+    Field("episode", "-", "index of the episode (0 for the first reset)", int),
+    Field("step", "-", "index of the step in the episode (0 for the first)", int),
+    Field("time", "s", "step * dt", float),
+    Field("v", "m/s", "ego speed of the state that was certified", float),
+    Field("z", "m", "gap of the state that was certified", float),
+    Field("v_lead", "m/s", "lead speed of the state that was certified", float),
+)
+_LOG_FROM_STEP = (
+    ("u_nominal", U_NOMINAL),
+    ("u_safe", U_SAFE),
+    ("correction", CORRECTION),
+    ("active", ACTIVE),
+    ("feasible", FEASIBLE),
+    ("fallback", FALLBACK),
+    ("status", SOLVER_STATUS),
+    ("barrier", BARRIER),
+    ("guard", GUARD),
+    ("slack", SLACK),
+)
+_STEP_FIELD = {f.name: f for f in STEP_FIELDS}
+LOG_FIELDS = _LOG_OWN + tuple(
+    Field(name, _STEP_FIELD[key].unit, f"{key} of the step", _STEP_FIELD[key].dtype)
+    for name, key in _LOG_FROM_STEP
+)
+"""The fields of a line of the intervention log, in order (flat keys; readable with
+``pandas.read_json(path, lines=True)``)."""
+
+
+def log_line(
+    episode: int, step: int, time: float, v: float, z: float, v_lead: float, info: Mapping
+) -> str:
+    """One line of the intervention log: a JSON object of :data:`LOG_FIELDS` and a newline.
+
+    Args:
+        episode: Index of the episode (0 for the first reset).
+        step: Index of the step in the episode.
+        time: Time of the step in the episode [s].
+        v: Ego speed of the certified state [m/s].
+        z: Gap of the certified state [m].
+        v_lead: Lead speed of the certified state [m/s].
+        info: The step's ``info`` with the per-step record.
+
+    Returns:
+        The line, ending with ``"\\n"``.
+    """
+    line = {"episode": episode, "step": step, "time": time, "v": v, "z": z, "v_lead": v_lead}
+    for name, key in _LOG_FROM_STEP:
+        line[name] = info[key]
+    return json.dumps(line) + "\n"
+
+
+# ---------------------------------------------------------------------- writing a step
+def write_step(
+    info: dict[str, Any],
+    u_nominal: Any,
+    u_safe: Any,
+    action_safe: Any,
+    intervened: Any,
+    correction: Any,
+    feasible: Any,
+    fallback: Any,
+    barrier: Any,
+    guard: Any,
+    slack: Any,
+    active: Any,
+    status: Any,
+    solve_time: Any,
+) -> None:
+    """Store the per-step record (:data:`STEP_FIELDS`, in order) into ``info``.
+
+    The arguments are the fields' values (scalars, or arrays for a vector env), in the
+    units of :data:`STEP_FIELDS`. One store per key: faster than building a dict.
+    """
+    info[U_NOMINAL] = u_nominal
+    info[U_SAFE] = u_safe
+    info[ACTION_SAFE] = action_safe
+    info[INTERVENED] = intervened
+    info[CORRECTION] = correction
+    info[FEASIBLE] = feasible
+    info[FALLBACK] = fallback
+    info[BARRIER] = barrier
+    info[GUARD] = guard
+    info[SLACK] = slack
+    info[ACTIVE] = active
+    info[SOLVER_STATUS] = status
+    info[SOLVE_TIME] = solve_time
+
+
+class EpisodeTotals:
+    """The running episode totals of one environment (:data:`EPISODE_FIELDS`).
+
+    Args:
+        a0: Standstill distance [m]: a step that ends with ``z < a0`` is a violation.
+        gap: Gap at the start of the episode [m] (``inf`` before the first reset).
+    """
+
+    __slots__ = (
+        "a0",
+        "collision",
+        "fallbacks",
+        "infeasible",
+        "interventions",
+        "max_abs",
+        "min_gap",
+        "solver_failures",
+        "steps",
+        "sum_abs",
+        "violations",
+    )
+
+    def __init__(self, a0: float, gap: float = math.inf) -> None:
+        self.a0 = a0
+        self.restart(gap)
+
+    def restart(self, gap: float) -> None:
+        """Start a new episode whose first state has gap ``gap`` [m]."""
+        self.steps = 0
+        self.interventions = 0
+        self.infeasible = 0
+        self.fallbacks = 0
+        self.solver_failures = 0
+        self.sum_abs = 0.0  # [N]
+        self.max_abs = 0.0  # [N]
+        self.violations = 0
+        self.collision = False
+        self.min_gap = gap  # [m]
+
+    def add(
+        self,
+        intervened: bool,
+        feasible: bool,
+        fallback: bool,
+        failed: bool,
+        abs_correction: float,
+        gap: float,
+    ) -> None:
+        """Count one step.
+
+        Args:
+            intervened: The filter intervened.
+            feasible: The QP had a feasible point.
+            fallback: The fallback was applied.
+            failed: The numeric backend failed.
+            abs_correction: ``abs(u_safe - u_nominal)`` [N].
+            gap: The gap ``z`` after the step [m].
+        """
+        self.steps += 1
+        self.interventions += intervened
+        self.infeasible += not feasible
+        self.fallbacks += fallback
+        self.solver_failures += failed
+        self.sum_abs += abs_correction
+        if abs_correction > self.max_abs:
+            self.max_abs = abs_correction
+        if gap < self.a0:
+            self.violations += 1
+        if gap <= 0.0:
+            self.collision = True
+        if gap < self.min_gap:
+            self.min_gap = gap
+
+    def write(self, info: dict[str, Any]) -> None:
+        """Store the totals (:data:`EPISODE_FIELDS`, in order) into ``info``."""
+        n = self.steps
+        info[EPISODE_STEPS] = n
+        info[EPISODE_INTERVENTIONS] = self.interventions
+        info[EPISODE_INTERVENTION_RATE] = self.interventions / n if n else 0.0
+        info[EPISODE_INFEASIBLE] = self.infeasible
+        info[EPISODE_FALLBACKS] = self.fallbacks
+        info[EPISODE_SOLVER_FAILURES] = self.solver_failures
+        info[EPISODE_MEAN_CORRECTION] = self.sum_abs / n if n else 0.0
+        info[EPISODE_MAX_CORRECTION] = self.max_abs
+        info[EPISODE_VIOLATIONS] = self.violations
+        info[EPISODE_COLLISION] = self.collision
+        info[EPISODE_MIN_GAP] = self.min_gap
+
+    def as_dict(self) -> dict[str, float | int | bool]:
+        """The totals as a dict of :data:`EPISODE_KEYS`."""
+        out: dict[str, Any] = {}
+        self.write(out)
+        return out
+
+
+class VectorTotals:
+    """The running episode totals of ``n`` environments, as arrays of shape ``(n,)``.
+
+    The same numbers as an :class:`EpisodeTotals` per environment: counts as ``int64``,
+    sums of ``abs(correction)`` [N] as ``float64``.
+
+    Args:
+        n: Number of environments.
+        a0: Standstill distance [m].
+    """
+
+    def __init__(self, n: int, a0: float) -> None:
+        self.a0 = a0
+        self.steps = np.zeros(n, dtype=np.int64)
+        self.interventions = np.zeros(n, dtype=np.int64)
+        self.infeasible = np.zeros(n, dtype=np.int64)
+        self.fallbacks = np.zeros(n, dtype=np.int64)
+        self.solver_failures = np.zeros(n, dtype=np.int64)
+        self.sum_abs = np.zeros(n)  # [N]
+        self.max_abs = np.zeros(n)  # [N]
+        self.violations = np.zeros(n, dtype=np.int64)
+        self.collision = np.zeros(n, dtype=bool)
+        self.min_gap = np.full(n, math.inf)  # [m]
+
+    def restart(self, idx: np.ndarray | slice, gap: np.ndarray | float) -> None:
+        """Start new episodes in the environments ``idx`` (a mask, indices or a slice),
+        whose first states have the gaps ``gap`` [m]."""
+        for counts in (
+            self.steps,
+            self.interventions,
+            self.infeasible,
+            self.fallbacks,
+            self.solver_failures,
+            self.sum_abs,
+            self.max_abs,
+            self.violations,
+        ):
+            counts[idx] = 0
+        self.collision[idx] = False
+        self.min_gap[idx] = gap
+
+    def add(
+        self,
+        intervened: np.ndarray,
+        feasible: np.ndarray,
+        fallback: np.ndarray,
+        failed: np.ndarray | None,
+        abs_correction: np.ndarray,
+        gap: np.ndarray,
+        where: np.ndarray | bool = True,
+    ) -> None:
+        """Count one step of the environments of ``where``.
+
+        Args:
+            intervened, feasible, fallback: Boolean arrays, as for :meth:`EpisodeTotals.add`.
+            failed: Boolean array of failed numeric solves, or ``None`` (none failed).
+            abs_correction: ``abs(u_safe - u_nominal)`` [N].
+            gap: The gaps ``z`` after the step [m].
+            where: Boolean mask of the environments that stepped, or ``True`` for all.
+        """
+        np.add(self.steps, 1, out=self.steps, where=where)
+        np.add(self.interventions, intervened, out=self.interventions, where=where)
+        np.add(self.infeasible, ~feasible, out=self.infeasible, where=where)
+        np.add(self.fallbacks, fallback, out=self.fallbacks, where=where)
+        if failed is not None:
+            np.add(self.solver_failures, failed, out=self.solver_failures, where=where)
+        np.add(self.sum_abs, abs_correction, out=self.sum_abs, where=where)
+        np.maximum(self.max_abs, abs_correction, out=self.max_abs, where=where)
+        np.add(self.violations, gap < self.a0, out=self.violations, where=where)
+        np.logical_or(self.collision, gap <= 0.0, out=self.collision, where=where)
+        np.minimum(self.min_gap, gap, out=self.min_gap, where=where)
+
+    def as_dict(self) -> dict[str, np.ndarray]:
+        """The totals as a dict of :data:`EPISODE_KEYS`, new arrays (an environment that
+        has not stepped yet has rate and mean correction 0.0)."""
+        steps = self.steps
+        some = steps > 0
+        rate = np.divide(self.interventions, steps, out=np.zeros(steps.shape), where=some)
+        mean = np.divide(self.sum_abs, steps, out=np.zeros(steps.shape), where=some)
+        return {
+            EPISODE_STEPS: steps.copy(),
+            EPISODE_INTERVENTIONS: self.interventions.copy(),
+            EPISODE_INTERVENTION_RATE: rate,
+            EPISODE_INFEASIBLE: self.infeasible.copy(),
+            EPISODE_FALLBACKS: self.fallbacks.copy(),
+            EPISODE_SOLVER_FAILURES: self.solver_failures.copy(),
+            EPISODE_MEAN_CORRECTION: mean,
+            EPISODE_MAX_CORRECTION: self.max_abs.copy(),
+            EPISODE_VIOLATIONS: self.violations.copy(),
+            EPISODE_COLLISION: self.collision.copy(),
+            EPISODE_MIN_GAP: self.min_gap.copy(),
+        }
+
+
+# ---------------------------------------------------------------------- reading
+def has_record(info: Mapping[str, Any]) -> bool:
+    """Whether ``info`` carries the filter's record.
+
+    False for the ``info`` of an env that is not wrapped by a safety filter, and for a
+    vector env's ``info`` on a step where every environment was being reset.
+    """
+    return U_SAFE in info
+
+
+def read(info: Mapping[str, Any], key: str) -> Any:
+    """The value of the record's ``key`` in ``info`` (a scalar, or an array for a vector env).
+
+    Args:
+        info: A step's ``info``.
+        key: One of :data:`KEYS` (e.g. :data:`INTERVENED`).
+
+    Raises:
+        MissingRecordError: ``info`` has no ``key``: the env is not wrapped by a safety
+            filter (a ``KeyError`` naming the key).
+        ConfigError: ``key`` is not a key of the record.
+    """
+    try:
+        return info[key]
+    except KeyError:
+        if key not in _KEYS:
+            raise ConfigError(
+                f"{key!r} is not a key of the safety record; valid keys are {list(KEYS)}"
+            ) from None
+        raise MissingRecordError(
+            f"info has no {key!r}: the env is not wrapped by a safety filter (wrap it in "
+            "ncbf_gym.SafetyFilterWrapper or VectorSafetyFilterWrapper, or make a filtered "
+            "id such as ncbf_gym/ACC-NCBF-v0; a vector env's info has no record on a step "
+            f"where every environment resets); info has the keys {sorted(info)}"
+        ) from None
+
+
+def stepped(info: Mapping[str, Any]) -> np.ndarray:
+    """The mask of the environments whose record a vector env's ``info`` holds this step.
+
+    Raises:
+        MissingRecordError: ``info`` has no record (see :func:`has_record`).
+    """
+    read(info, U_SAFE)
+    return info["_" + U_SAFE]
+
+
+# ---------------------------------------------------------------------- documentation
+def _rows(fields: tuple[Field, ...]) -> list[tuple[str, str, str, str]]:
+    return [(f"``{f.name}``", f.unit, f.dtype.__name__, f.meaning) for f in fields]
+
+
+def rst_table(fields: tuple[Field, ...]) -> str:
+    """A reStructuredText table (key, unit, type, meaning) of ``fields``."""
+    head = ("key", "unit", "type", "meaning")
+    rows = _rows(fields)
+    widths = [max(len(r[i]) for r in [head, *rows]) for i in range(4)]
+    rule = " ".join("=" * w for w in widths)
+
+    def line(row: tuple[str, ...]) -> str:
+        return " ".join(c.ljust(w) for c, w in zip(row, widths, strict=True)).rstrip()
+
+    return "\n".join([rule, line(head), rule, *(line(r) for r in rows), rule])
+
+
+def markdown_table(fields: tuple[Field, ...]) -> str:
+    """A Markdown table (key, unit, type, meaning) of ``fields``."""
+    lines = ["| key | unit | type | meaning |", "|---|---|---|---|"]
+    for key, unit, dtype, meaning in _rows(fields):
+        lines.append(f"| {key.replace('``', '`')} | {unit} | {dtype} | {meaning} |")
+    return "\n".join(lines)
+
+
+def markdown() -> str:
+    """The record's three Markdown tables (per step, episode totals, log), as in
+    ``docs/metrics.md``."""
+    return "\n\n".join(
+        [
+            "Per-step keys:",
+            markdown_table(STEP_FIELDS),
+            "Episode totals (running totals of the episode so far, on every step):",
+            markdown_table(EPISODE_FIELDS),
+            "Fields of a line of the intervention log (`log_path=`):",
+            markdown_table(LOG_FIELDS),
+        ]
+    )
+
+
+if __doc__ is not None:  # None under python -OO
+    __doc__ += f"""
+Per-step keys:
+
+{rst_table(STEP_FIELDS)}
+
+Episode totals:
+
+{rst_table(EPISODE_FIELDS)}
+
+Fields of a line of the intervention log:
+
+{rst_table(LOG_FIELDS)}
+"""
