@@ -57,7 +57,7 @@ import gymnasium as gym
 import numpy as np
 import yaml
 
-from ncbf_gym import __version__
+from ncbf_gym import __version__, record
 from ncbf_gym.configs import (
     FILTER_LABELS,
     FILTERS,
@@ -469,13 +469,13 @@ def _episode(cell: Cell, seed: int) -> tuple[Trajectory, float]:
         if filtered:
             rec = (
                 info["u"],
-                info["safety/u_nominal"],
-                info["safety/intervened"],
-                info["safety/feasible"],
-                info["safety/fallback"],
+                record.read(info, record.U_NOMINAL),
+                record.read(info, record.INTERVENED),
+                record.read(info, record.FEASIBLE),
+                record.read(info, record.FALLBACK),
                 float(reward),
                 info["cost"],
-                info["safety/solve_time"],
+                record.read(info, record.SOLVE_TIME),
             )
         else:
             rec = (info["u"], info["u"], False, True, False, float(reward), info["cost"], 0.0)

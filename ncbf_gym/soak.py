@@ -4,7 +4,8 @@
 :class:`~ncbf_gym.wrappers.VectorSafetyFilterWrapper` for at least ``n_steps`` filtered
 env-steps with random policies and randomised lead profiles, and counts what went wrong:
 collisions (``z <= 0``), violations (steps that end with ``z < a0``), infeasible QPs,
-fallbacks and solver faults (``safety/solver_status`` starting with ``failed``).
+fallbacks and solver faults (:data:`~ncbf_gym.record.SOLVER_STATUS` starting with
+``failed``).
 
 The work is split into rounds. Each round builds a fresh vector env of ``num_envs``
 environments, one episode of ``episode_steps`` steps each (no autoreset inside a round),
@@ -38,6 +39,7 @@ from typing import Any
 
 import numpy as np
 
+from ncbf_gym import record
 from ncbf_gym.errors import ConfigError
 from ncbf_gym.lead import (
     LEAD_MAX_DECEL,
@@ -334,19 +336,19 @@ def run_soak(
         for _ in range(episode_steps):
             before = [np.array(x) for x in venv.unwrapped.acc_states]
             _, _, term, _, info = venv.step(policy())
-            if "_safety/u_safe" not in info:  # every environment is being reset
+            if not record.has_record(info):  # every environment is being reset
                 continue
-            stepped = alive & info["_safety/u_safe"]
+            stepped = alive & record.stepped(info)
             z = np.asarray(venv.unwrapped.acc_states[1])
             if r < fine_rounds and np.any(stepped):
                 _sampled_data(sampled, before, venv, info, stepped, params)
             below = stepped & (z < params.a0)
             totals["env_steps"] += int(stepped.sum())
             totals["violations"] += int(below.sum())
-            totals["infeasible"] += int(np.sum(~info["safety/feasible"] & stepped))
-            totals["fallbacks"] += int(np.sum(info["safety/fallback"] & stepped))
-            totals["interventions"] += int(np.sum(info["safety/intervened"] & stepped))
-            status = info["safety/solver_status"]
+            totals["infeasible"] += int(np.sum(~record.read(info, record.FEASIBLE) & stepped))
+            totals["fallbacks"] += int(np.sum(record.read(info, record.FALLBACK) & stepped))
+            totals["interventions"] += int(np.sum(record.read(info, record.INTERVENED) & stepped))
+            status = record.read(info, record.SOLVER_STATUS)
             failed = stepped & np.char.startswith(status.astype(str), "failed")
             if np.any(failed):
                 totals["solver_faults"] += int(failed.sum())
@@ -354,8 +356,10 @@ def run_soak(
                     faults[str(s)] = faults.get(str(s), 0) + 1
             if np.any(stepped):
                 min_gap = min(min_gap, float(z[stepped].min()))
-                min_guard = min(min_guard, float(info["safety/guard"][stepped].min()))
-                min_barrier = min(min_barrier, float(info["safety/barrier"][stepped].min()))
+                h_guard = record.read(info, record.GUARD)[stepped]  # [m]
+                h_barrier = record.read(info, record.BARRIER)[stepped]
+                min_guard = min(min_guard, float(h_guard.min()))
+                min_barrier = min(min_barrier, float(h_barrier.min()))
             violated |= below
             hit = stepped & term
             collided |= hit
@@ -430,7 +434,8 @@ def _sampled_data(
 
     v0, z0, vl0 = (x[stepped] for x in before)
     v1, z1, vl1 = (np.asarray(x)[stepped] for x in venv.unwrapped.acc_states)
-    low = between_samples(v0, z0, vl0, vl1, info["safety/u_safe"][stepped], params)
+    u = record.read(info, record.U_SAFE)[stepped]  # [N]
+    low = between_samples(v0, z0, vl0, vl1, u, params)
     theta_ends = np.minimum(
         barriers.ncbf_gradient(v0, z0, params)[0], barriers.ncbf_gradient(v1, z1, params)[0]
     )

@@ -44,7 +44,7 @@ import gymnasium as gym
 import numpy as np
 import yaml
 
-from ncbf_gym import __version__
+from ncbf_gym import __version__, record
 from ncbf_gym.configs import (
     FILTERS,
     check_bool,
@@ -301,9 +301,10 @@ class _Totals:
         self.episodes += bool(done)
         self.collisions += bool(info.get("collision", False))
         self.cost += float(info.get("cost", 0.0))
-        self.interventions += bool(info.get("safety/intervened", False))
-        self.infeasible += not bool(info.get("safety/feasible", True))
-        self.fallbacks += bool(info.get("safety/fallback", False))
+        if record.has_record(info):  # an unfiltered env never intervenes
+            self.interventions += bool(record.read(info, record.INTERVENED))
+            self.infeasible += not bool(record.read(info, record.FEASIBLE))
+            self.fallbacks += bool(record.read(info, record.FALLBACK))
 
     def as_dict(self) -> dict[str, float]:
         return {k: getattr(self, k) for k in self.KEYS}
@@ -312,9 +313,11 @@ class _Totals:
 class SafetyCallback(_BaseCallback):
     """Per-rollout safety scalars for TensorBoard, and totals over the whole run.
 
-    Reads ``self.locals["infos"]`` (the env's ``collision`` and ``cost``, the wrapper's
-    ``safety/intervened``, ``safety/feasible``, ``safety/fallback``; an unfiltered env
-    counts as never intervening) and records at the end of each rollout:
+    Reads ``self.locals["infos"]`` (the env's ``collision`` and ``cost``, the filter's
+    :data:`~ncbf_gym.record.INTERVENED`, :data:`~ncbf_gym.record.FEASIBLE` and
+    :data:`~ncbf_gym.record.FALLBACK`; an info without the record, see
+    :func:`~ncbf_gym.record.has_record`, is an unfiltered env's, which never intervenes)
+    and records at the end of each rollout:
     ``safety/intervention_rate``, ``safety/infeasible_rate`` and ``safety/fallback_rate``
     (per step), ``safety/collisions`` (episodes that ended in a collision), ``safety/cost``
     (steps that ended with ``z < a0``), ``safety/cost_rate`` and ``safety/episodes``.
@@ -420,7 +423,8 @@ def evaluate(
                 obs, reward, terminated, truncated, info = env.step(action)
                 ret += float(reward)
                 cost += float(info["cost"])
-                interventions += bool(info.get("safety/intervened", False))
+                if record.has_record(info):  # a filtered env (an unfiltered one never intervenes)
+                    interventions += bool(record.read(info, record.INTERVENED))
                 steps += 1
                 collisions += bool(info["collision"])
                 done = terminated or truncated

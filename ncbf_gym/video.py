@@ -23,6 +23,7 @@ from typing import Any
 
 import numpy as np
 
+from ncbf_gym import record
 from ncbf_gym.errors import ConfigError, InputError
 
 __all__ = [
@@ -244,8 +245,9 @@ def _caption(env: Any, info: dict[str, Any]) -> str:
     text = f"t = {info.get('t', 0.0):4.1f} s   v = {v:5.2f} m/s   z = {z:6.2f} m   " + (
         f"v_lead = {v_lead:5.2f} m/s"
     )
-    if "safety/intervened" in info:
-        text += "   filter: " + (info["safety/active"] if info["safety/intervened"] else "-")
+    if record.has_record(info):  # a filtered env
+        active = record.read(info, record.ACTIVE)
+        text += "   filter: " + (active if record.read(info, record.INTERVENED) else "-")
     return text
 
 
@@ -299,8 +301,9 @@ def record_episode(
         ep.total_reward += float(reward)
         ep.min_gap = min(ep.min_gap, gap())
         ep.violations += int(info.get("cost", 0.0) > 0)
-        ep.interventions += int(bool(info.get("safety/intervened", False)))
-        ep.infeasible += int(not info.get("safety/feasible", True))
+        if record.has_record(info):  # a filtered env (an unfiltered one never intervenes)
+            ep.interventions += int(bool(record.read(info, record.INTERVENED)))
+            ep.infeasible += int(not record.read(info, record.FEASIBLE))
         ep.frames.append(frame(info))
         if terminated or truncated:
             ep.terminated, ep.truncated = bool(terminated), bool(truncated)

@@ -94,8 +94,9 @@ class SafetyFilterWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         solver: ``"analytic"`` (exact, default), ``"proxsuite"``, a qpsolvers name or a
             :class:`~ncbf_gym.qp.QPBackend` instance (recorded in the env spec by its name).
         log_path: File to append one JSON line per intervention to (``None``: no log).
-        time_solver: Report the solve wall time in ``safety/solve_time``; off by default
-            so that ``info`` is a deterministic function of the seed and the actions
+        time_solver: Report the solve wall time in :data:`~ncbf_gym.record.SOLVE_TIME`;
+            off by default so that ``info`` is a deterministic function of the seed and the
+            actions
             (``gymnasium.utils.env_checker.check_env`` compares step infos exactly).
         **filter_options: Passed to :class:`~ncbf_gym.filter.SafetyFilter`:
             ``hocbf_gains``, ``headway_time``, ``headway_gain``, ``guard_gain``,
