@@ -14,8 +14,8 @@ whose input differs from the exact optimum by more than :data:`ncbf_gym.qp.OPTIM
 feasible QP, or calls a feasible QP infeasible. Policy: with ``on_failure="analytic"``
 (the default) the exact analytic solution, or on an infeasible QP its documented
 fallback, is applied instead and ``status`` says ``"failed: <reason>"`` (the wrappers
-pass it on in ``info["safety/solver_status"]`` and count it in
-``info["safety/episode_solver_failures"]``); with ``on_failure="raise"`` a
+pass it on in the record's :data:`~ncbf_gym.record.SOLVER_STATUS` and count it in
+:data:`~ncbf_gym.record.EPISODE_SOLVER_FAILURES`); with ``on_failure="raise"`` a
 ``SolverError`` is raised. A failing point is never applied. A backend that reports a
 non-solved status (without raising) on a QP that is infeasible agrees with the exact
 verdict: ``status`` is ``"infeasible"`` and the fallback is applied.

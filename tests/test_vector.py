@@ -151,15 +151,11 @@ FILTER_KEYS = [k for k in STEP_KEYS if k != "safety/solve_time"] + list(EPISODE_
         (ACC_NCBF_ID, "random", {}, 5),
         (ACC_NCBF_ID, "stop_and_go", {"guard": None}, 5),
         (ACC_HOCBF_ID, "brake", {"clf": True}, 5),
-        # Above wrappers._LOOP_ENVS the vector filter takes the batched path.
         (ACC_NCBF_ID, "random", {}, 30),
         (ACC_HOCBF_ID, "brake", {"clf": True}, 30),
     ],
 )
 def test_vector_filter_equals_sync_of_filtered_envs_bit_for_bit(env_id, lead, kw, n):
-    from ncbf_gym.wrappers import _LOOP_ENVS
-
-    assert (n <= _LOOP_ENVS) == (n == 5)
     venv = gym.make_vec(
         env_id, num_envs=n, vectorization_mode="vector_entry_point", lead=lead, **kw
     )
@@ -253,3 +249,31 @@ def test_gymnasium_vector_conventions(env_id):
             assert np.all(info["episode"]["l"][info["_episode"]] <= 300)
     # Full throttle: unfiltered, episodes end in collisions; filtered, all three run 300 steps.
     assert episodes == 3 if env_id == ACC_NCBF_ID else episodes > 3
+
+
+def test_threaded_batches_equal_one_state_at_a_time_bit_for_bit():
+    """From ``THREADS_FROM`` states on, the filter and the dynamics run on numba's threads
+    in chunks; every state's numbers are those of the float path of that state alone."""
+    from ncbf_gym import ACCParams, SafetyFilter, dynamics
+    from ncbf_gym.core.model import THREADS_FROM
+
+    n = THREADS_FROM + 7
+    rng = np.random.default_rng(3)
+    v, z, vl = rng.uniform(0, 40, n), rng.uniform(-5, 150, n), rng.uniform(0, 30, n)
+    u = rng.uniform(-7000, 7000, n)
+    params = ACCParams()
+    for flt in (SafetyFilter(), SafetyFilter("hocbf", clf=True), SafetyFilter("ncbf", None)):
+        res = flt.certify(v, z, vl, u)
+        for i in rng.choice(n, 300, replace=False):
+            one = flt.certify(float(v[i]), float(z[i]), float(vl[i]), float(u[i]))
+            assert (res.u[i], res.feasible[i], res.active[i]) == (one.u, one.feasible, one.active)
+            assert (res.barrier[i], res.guard[i], res.slack[i]) == (
+                one.barrier,
+                one.guard,
+                one.slack,
+            )
+    v1, z1, d1 = dynamics.step(v, z, vl, u, params)
+    for i in rng.choice(n, 300, replace=False):
+        assert (v1[i], z1[i], d1[i]) == dynamics.step(
+            float(v[i]), float(z[i]), float(vl[i]), float(u[i]), params
+        )
