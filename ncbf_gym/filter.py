@@ -255,6 +255,7 @@ class SafetyFilter:
         self._kernels = kernel.kernels(bar.lie, guard.lie)
         self._args = (kb, kg, spec, model_of(p))
         self._scalar_solve = _scalar_solver(self._kernels.solve, self._args)
+        self._batch = {}  # the batch loops' entry points, by "threads", made when first used
 
     @classmethod
     def paper(
@@ -265,7 +266,8 @@ class SafetyFilter:
 
     def __getstate__(self) -> dict:
         state = self.__dict__.copy()
-        del state["_scalar_solve"], state["_args"], state["_kernels"]  # rebuilt on unpickling
+        for compiled in ("_scalar_solve", "_args", "_kernels", "_batch"):
+            del state[compiled]  # rebuilt on unpickling
         return state
 
     def __setstate__(self, state: dict) -> None:
@@ -338,30 +340,47 @@ class SafetyFilter:
             and math.isfinite(v + z + v_lead + u_ref)
         ):
             return self._certify_one(float(v), float(z), float(v_lead), float(u_ref))
-        scalar = all(np.ndim(a) == 0 for a in (v, z, v_lead, u_ref))
         v, z, v_lead, u_ref, shape = self._arrays(v, z, v_lead, u_ref)
         if self.backend is None:
             result = self._certify_exact(v, z, v_lead, u_ref)
         else:
             result = self._certify_numeric(v, z, v_lead, u_ref)
-        if scalar:
+        if shape == ():
             return result._scalar()
-        for name, value in vars(result).items():
-            setattr(result, name, value.reshape(shape))
+        if shape != v.shape:
+            for name, value in vars(result).items():
+                setattr(result, name, value.reshape(shape))
         return result
 
     @staticmethod
     def _arrays(v, z, v_lead, u_ref):
-        """Checked, broadcast, flat float64 arrays of the arguments, and their shape."""
-        arrays = {
-            "v": nonnegative_array("v", v),
-            "z": finite_array("z", z),
-            "v_lead": nonnegative_array("v_lead", v_lead),
-            "u_ref": finite_array("u_ref", u_ref),
-        }
-        arrays = broadcast(**arrays)
+        """Checked, broadcast, flat float64 arrays of the arguments, and their shape.
+
+        Raises:
+            InputError: Naming the argument that is not finite, a negative speed, or
+                shapes that do not broadcast.
+        """
+        try:
+            arrays = [np.asarray(x, dtype=np.float64) for x in (v, z, v_lead, u_ref)]
+            ok = all(np.isfinite(a).all() for a in arrays)
+            ok = ok and arrays[0].min(initial=0.0) >= 0.0 and arrays[2].min(initial=0.0) >= 0.0
+        except (TypeError, ValueError):
+            ok = False
+        if not ok:  # name what is wrong
+            arrays = [
+                nonnegative_array("v", v),
+                finite_array("z", z),
+                nonnegative_array("v_lead", v_lead),
+                finite_array("u_ref", u_ref),
+            ]
         shape = arrays[0].shape
-        flat = [np.ascontiguousarray(a, dtype=np.float64).reshape(-1) for a in arrays]
+        if any(a.shape != shape for a in arrays):
+            arrays = broadcast(v=arrays[0], z=arrays[1], v_lead=arrays[2], u_ref=arrays[3])
+            shape = arrays[0].shape
+        flat = [
+            a.reshape(-1) if a.flags.c_contiguous and a.flags.writeable else a.flatten()
+            for a in arrays
+        ]
         return (*flat, shape)
 
     def _certify_one(self, v: float, z: float, v_lead: float, u_ref: float) -> FilterResult:
@@ -391,8 +410,13 @@ class SafetyFilter:
         n = v.size
         out_f = np.empty((5, n))
         out_code = np.empty(n, dtype=np.int64)
-        k = self._kernels
-        solve = k.solve_many_threads if n >= THREADS_FROM else k.solve_many
+        threads = n >= THREADS_FROM
+        solve = self._batch.get(threads)
+        if solve is None:  # compiled on the first batch of its kind
+            k = self._kernels
+            loop = k.solve_many_threads if threads else k.solve_many
+            solve = entry_point(loop, *self._args, v, z, v_lead, u_ref, out_f, out_code)
+            self._batch[threads] = solve
         solve(*self._args, v, z, v_lead, u_ref, out_f, out_code)
         return out_f[0], out_f[1] != 0.0, out_f[2], out_f[3], out_f[4], out_code
 
