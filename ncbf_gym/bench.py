@@ -36,9 +36,19 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+import gymnasium as gym
 import numpy as np
 
+from ncbf_gym.actions import scalar_action
+from ncbf_gym.envs.acc import ACCEnv
+from ncbf_gym.envs.vector import ACCVectorEnv
 from ncbf_gym.errors import ConfigError
+from ncbf_gym.filter import SafetyFilter
+from ncbf_gym.params import ACCParams
+from ncbf_gym.qp import backend_names, timed_solve
+from ncbf_gym.registration import ACC_ID, ACC_NCBF_ID
+from ncbf_gym.sb3 import SB3VecEnv
+from ncbf_gym.wrappers import SafetyFilterWrapper, VectorSafetyFilterWrapper
 
 __all__ = ["BenchConfig", "run_bench", "write_bench", "paired_ratio", "GOALS"]
 
@@ -168,7 +178,6 @@ def paired_ratio(num: dict[str, Any], den: dict[str, Any]) -> float:
 
 
 def _states(n: int, seed: int = 0) -> np.ndarray:
-    from ncbf_gym.params import ACCParams
 
     p = ACCParams()
     rng = np.random.default_rng(seed)
@@ -186,8 +195,6 @@ def _states(n: int, seed: int = 0) -> np.ndarray:
 # ---------------------------------------------------------------------- backends
 def bench_backends(cfg: BenchConfig) -> dict[str, dict[str, Any]]:
     """Latency, error and failures of every backend on the same states (NCBF + guard)."""
-    from ncbf_gym.filter import SafetyFilter
-    from ncbf_gym.qp import backend_names, timed_solve
 
     states = [tuple(map(float, row)) for row in _states(cfg.states)]
     exact_filter = SafetyFilter(clf=True)
@@ -276,8 +283,6 @@ class SolverOnly:
     what any filter wrapper of the scalar env can cost (``scalar+solver``)."""
 
     def __init__(self) -> None:
-        from ncbf_gym.envs.acc import ACCEnv
-        from ncbf_gym.filter import SafetyFilter
 
         self.env = ACCEnv()
         self.solve = SafetyFilter().scalar_solver()
@@ -286,7 +291,6 @@ class SolverOnly:
         return self.env.reset(seed=seed)
 
     def step(self, action: Any) -> Any:
-        from ncbf_gym.actions import scalar_action
 
         env, force_map = self.env, self.env.force_map
         u = force_map.force(scalar_action(action))
@@ -302,12 +306,6 @@ class SolverOnly:
 
 def bench_envs(cfg: BenchConfig, backends: list[str]) -> dict[str, dict[str, Any]]:
     """Seconds per env-step of the scalar, sync-vector and batched environments."""
-    import gymnasium as gym
-
-    from ncbf_gym.envs.acc import ACCEnv
-    from ncbf_gym.envs.vector import ACCVectorEnv
-    from ncbf_gym.registration import ACC_ID, ACC_NCBF_ID
-    from ncbf_gym.wrappers import SafetyFilterWrapper, VectorSafetyFilterWrapper
 
     m = cfg.sync_envs
     sync_steps = max(2 * m, cfg.env_steps * 4)
@@ -378,12 +376,6 @@ def bench_ppo(cfg: BenchConfig) -> dict[str, Any]:
         return {
             "skipped": f"stable-baselines3 is not installed ({exc}); pip install 'ncbf-gym[rl]'"
         }
-    import gymnasium as gym
-
-    from ncbf_gym.envs.vector import ACCVectorEnv
-    from ncbf_gym.registration import ACC_ID, ACC_NCBF_ID
-    from ncbf_gym.sb3 import SB3VecEnv
-    from ncbf_gym.wrappers import VectorSafetyFilterWrapper
 
     torch.set_num_threads(1)
     rollout = min(2048, cfg.ppo_timesteps)  # transitions per PPO iteration (SB3's default)
@@ -512,14 +504,13 @@ def bench_startup() -> dict[str, float]:
 
 def machine() -> dict[str, Any]:
     """What the run ran on."""
-    import numpy
 
     return {
         "platform": platform.platform(),
         "processor": platform.processor() or platform.machine(),
         "cpus": os.cpu_count(),
         "python": platform.python_version(),
-        "numpy": numpy.__version__,
+        "numpy": np.__version__,
     }
 
 
@@ -531,7 +522,6 @@ def run_bench(cfg: BenchConfig | None = None, backends: list[str] | None = None)
         backends: Filter backends of the latency and scalar-env figures (default: every
             installed one).
     """
-    from ncbf_gym.qp import backend_names
 
     cfg = cfg or BenchConfig()
     names = backend_names()

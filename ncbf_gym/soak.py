@@ -39,7 +39,8 @@ from typing import Any
 
 import numpy as np
 
-from ncbf_gym import record
+from ncbf_gym import barriers, dynamics, record
+from ncbf_gym.envs.vector import ACCVectorEnv
 from ncbf_gym.errors import ConfigError
 from ncbf_gym.lead import (
     LEAD_MAX_DECEL,
@@ -51,6 +52,7 @@ from ncbf_gym.lead import (
     StopAndGoLead,
 )
 from ncbf_gym.params import ACCParams
+from ncbf_gym.wrappers import VectorSafetyFilterWrapper
 
 __all__ = [
     "run_soak",
@@ -204,7 +206,6 @@ def between_samples(
         ``{"z", "theta", "guard"}``: per state, the minimum over the ``points - 1``
         interior points [m, -, m].
     """
-    from ncbf_gym import barriers, dynamics
 
     h = params.dt / points
     vk, zk = np.array(v, dtype=np.float64), np.array(z, dtype=np.float64)
@@ -259,8 +260,6 @@ def run_soak(
     Raises:
         ConfigError: An invalid argument.
     """
-    from ncbf_gym.envs.vector import ACCVectorEnv
-    from ncbf_gym.wrappers import VectorSafetyFilterWrapper
 
     for name, value, low in (
         ("n_steps", n_steps, 1),
@@ -430,7 +429,6 @@ def _sampled_data(
     params: ACCParams,
 ) -> None:
     """Add one step of :func:`between_samples` over the ``stepped`` envs to ``acc``."""
-    from ncbf_gym import barriers
 
     v0, z0, vl0 = (x[stepped] for x in before)
     v1, z1, vl1 = (np.asarray(x)[stepped] for x in venv.unwrapped.acc_states)

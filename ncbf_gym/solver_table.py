@@ -31,8 +31,9 @@ from typing import Any
 import numpy as np
 
 from ncbf_gym.errors import ConfigError
+from ncbf_gym.filter import SafetyFilter
 from ncbf_gym.params import ACCParams
-from ncbf_gym.qp import OPTIMALITY_TOL, VERIFY_TOL
+from ncbf_gym.qp import OPTIMALITY_TOL, VERIFY_TOL, backend_names, make_backend, timed_solve
 
 __all__ = ["solver_table", "solver_table_markdown", "newton_matrices", "SCALINGS"]
 
@@ -130,8 +131,6 @@ def solver_table(
     Raises:
         ConfigError: An unknown or uninstalled solver name, or ``n_states < 1``.
     """
-    from ncbf_gym.filter import SafetyFilter
-    from ncbf_gym.qp import backend_names, make_backend, timed_solve
 
     if isinstance(n_states, bool) or not isinstance(n_states, int) or n_states < 1:
         raise ConfigError(f"n_states={n_states!r} is invalid: expected an integer >= 1")
