@@ -1,11 +1,13 @@
 """``ncbf-gym bench``: the speed of the filter backends, the environments and PPO.
 
 Every figure is a median over repeats with the min-max range of this process's CPU time
-(steadier than wall time when other processes share the machine). The figures that a
-speed goal compares are measured in turns (filtered, unfiltered, filtered, ...), and the
-goal's ratio is the median over the repeats of the ratio of the two samples taken in the
-same turn (:func:`paired_ratio`): the speed of a shared machine drifts between seconds,
-and a pair of samples sees the same drift. Written as ``bench.json`` and ``bench.md``.
+(steadier than wall time when other processes share the machine), except the vector
+envs': their kernels run on numba's threads from 4096 envs on, so they are wall time.
+The figures that a speed goal compares are measured in turns (filtered, unfiltered,
+filtered, ...), and the goal's ratio is the median over the repeats of the ratio of the
+two samples taken in the same turn (:func:`paired_ratio`): the speed of a shared machine
+drifts between seconds, and a pair of samples sees the same drift. Written as
+``bench.json`` and ``bench.md``.
 
 Measured:
 
@@ -134,6 +136,8 @@ class BenchConfig:
 _clock = time.process_time
 """CPU time of this process [s]: on a shared machine far steadier than wall time (numpy's
 element-wise work and PPO with one torch thread run on this process's thread)."""
+_wall = time.perf_counter
+"""Wall time [s], for the vector envs, whose kernels may run on several threads."""
 
 
 def _stats(samples: list[float]) -> dict[str, float]:
@@ -266,15 +270,17 @@ def _drive_scalar(env: Any, steps: int, seed: int = 0) -> float:
 
 
 def _drive_vector(venv: Any, env_steps: int, seed: int = 0) -> float:
-    """Seconds per env-step of a vector env (``num_envs`` env-steps per call)."""
+    """Wall seconds per env-step of a vector env (``num_envs`` env-steps per call): from
+    ``THREADS_FROM`` envs on the kernels run on numba's threads, whose CPU times add up,
+    so these figures are wall time."""
     n = venv.num_envs
     calls = max(3, min(env_steps // n, _MAX_VECTOR_CALLS))
     actions = np.random.default_rng(seed).uniform(-1.0, 1.0, (8, n, 1)).astype(np.float32)
     venv.reset(seed=seed)
-    t0 = _clock()
+    t0 = _wall()
     for k in range(calls):
         venv.step(actions[k % 8])
-    return (_clock() - t0) / (calls * n)
+    return (_wall() - t0) / (calls * n)
 
 
 class SolverOnly:
@@ -575,7 +581,8 @@ def markdown(result: dict) -> str:
         "# ncbf-gym bench",
         "",
         f"Machine: {m['platform']}, {m['cpus']} CPUs, Python {m['python']}, numpy {m['numpy']}. "
-        f"CPU time of the process, medians (min-max) over {cfg['repeats']} repeats; the run "
+        f"CPU time of the process (wall time for the vector envs, whose kernels may run on "
+        f"threads), medians (min-max) over {cfg['repeats']} repeats; the run "
         f"took {result['seconds']:.0f} s of wall time. The measurements a goal compares ran "
         "in turns; a goal's ratio is the median of the ratios of the samples of each turn.",
         "",
