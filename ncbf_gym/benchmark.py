@@ -58,9 +58,7 @@ import numpy as np
 import yaml
 
 from ncbf_gym import __version__
-from ncbf_gym.configs import (
-    FILTER_LABELS,
-    FILTERS,
+from ncbf_gym.config import (
     check_choice,
     check_float,
     check_int,
@@ -68,12 +66,12 @@ from ncbf_gym.configs import (
     check_str,
     config_path,
     load_yaml,
-    wrap_filter,
 )
 from ncbf_gym.errors import ConfigError
 from ncbf_gym.lead import LEAD_PROFILES, make_lead
 from ncbf_gym.metrics import METRICS, Trajectory, episode_metrics
 from ncbf_gym.params import ACCParams
+from ncbf_gym.presets import FILTER_LABELS, FILTERS, wrap_filter
 from ncbf_gym.registration import ACC_ID, MAX_EPISODE_STEPS
 
 __all__ = [
@@ -253,7 +251,7 @@ class BenchmarkConfig:
 
     Attributes:
         agents: Agent label -> :class:`AgentSpec`, in grid order.
-        filters: Filter presets (:data:`ncbf_gym.configs.FILTERS` names).
+        filters: Filter presets (:data:`ncbf_gym.presets.FILTERS` names).
         scenarios: Scenario label -> :class:`ScenarioSpec`.
         seeds: Seeds; each is one episode per cell.
         max_steps: Episode length [steps] (300 = 30 s).

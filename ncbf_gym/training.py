@@ -45,8 +45,7 @@ import numpy as np
 import yaml
 
 from ncbf_gym import __version__
-from ncbf_gym.configs import (
-    FILTERS,
+from ncbf_gym.config import (
     check_bool,
     check_choice,
     check_float,
@@ -54,10 +53,10 @@ from ncbf_gym.configs import (
     check_keys,
     config_path,
     load_yaml,
-    wrap_filter,
 )
 from ncbf_gym.errors import ConfigError
 from ncbf_gym.lead import LEAD_PROFILES
+from ncbf_gym.presets import FILTERS, wrap_filter
 from ncbf_gym.registration import ACC_ID
 
 try:
@@ -168,7 +167,7 @@ class PPOConfig:
         policy: SB3 policy name.
         n_envs: Environments stepped together (``DummyVecEnv``).
         seed: Seed of SB3 and the environments.
-        filter: Filter preset (:data:`ncbf_gym.configs.FILTERS`) around every training env.
+        filter: Filter preset (:data:`ncbf_gym.presets.FILTERS`) around every training env.
         env_kwargs: ``gym.make`` keyword arguments (``lead``, ``v0``, ``z0``, ``params``).
         obs_scale: Observation scales ``[v, z, v_lead]`` [m/s, m, m/s] inside the policy.
         eval_episodes: Episodes per lead profile of the final evaluation.

@@ -15,9 +15,10 @@ import yaml
 
 from agents import AGENTS, make_agent
 from ncbf_gym import ACCEnv, ACCParams, SafetyFilter, dynamics
-from ncbf_gym.configs import config_path, wrap_filter
+from ncbf_gym.config import config_path
 from ncbf_gym.envs.vector import ACCVectorEnv
 from ncbf_gym.errors import ConfigError, InputError, NCBFError
+from ncbf_gym.presets import wrap_filter
 from ncbf_gym.wrappers import SafetyFilterWrapper, VectorSafetyFilterWrapper
 
 P = ACCParams()

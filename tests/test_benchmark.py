@@ -20,7 +20,8 @@ from ncbf_gym.benchmark import (
     run_cell,
 )
 from ncbf_gym.cli import main
-from ncbf_gym.configs import FILTERS, config_path
+from ncbf_gym.config import config_path
+from ncbf_gym.presets import FILTERS
 
 SHIPPED = yaml.safe_load(config_path("benchmark.yaml").read_text())
 

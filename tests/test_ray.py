@@ -21,7 +21,7 @@ import yaml
 import ncbf_gym.benchmark as benchmark
 from ncbf_gym import ConfigError
 from ncbf_gym.cli import EXIT_FAILED_TASKS, main
-from ncbf_gym.configs import config_path
+from ncbf_gym.config import config_path
 from ncbf_gym.registration import ACC_ID
 
 # A small grid for the fault tests: 2 agents x 2 filters x 2 scenarios x 2 seeds.

@@ -10,7 +10,7 @@ import yaml
 
 from ncbf_gym import ConfigError
 from ncbf_gym.cli import main
-from ncbf_gym.configs import config_path
+from ncbf_gym.config import config_path
 from ncbf_gym.registration import ACC_ID
 from ncbf_gym.training import load_ppo_config
 

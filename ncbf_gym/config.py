@@ -1,6 +1,6 @@
-"""The YAML configs shipped with ncbf-gym, and the strict checks their loaders share.
+"""Loading the YAML configs shipped with ncbf-gym, and the strict checks their loaders share.
 
-Files (package data, so ``pip install .`` has them):
+Files (package data in ``ncbf_gym/configs/``, so ``pip install .`` has them):
 
 * ``benchmark.yaml``: the default grid of ``ncbf-gym benchmark``
   (:class:`ncbf_gym.benchmark.BenchmarkConfig`);
@@ -11,18 +11,8 @@ Every loader rejects unknown keys, wrong types, out-of-range values and unknown 
 a :class:`~ncbf_gym.errors.ConfigError` that names the value and the valid choices, before
 any work starts.
 
-The filter presets, by the name ``--filter`` and the benchmark's ``filters`` take
-(:data:`FILTERS`):
-
-================ ============================================ ===========================
-name             :class:`~ncbf_gym.wrappers.SafetyFilterWrapper` what it is
-================ ============================================ ===========================
-``none``         no wrapper                                   the policy unfiltered
-``ncbf_paper``   ``barrier="ncbf", guard=None``               the paper's NCBF as published
-``ncbf``         ``barrier="ncbf", guard="braking"``          NCBF + braking guard (default)
-``hocbf``        ``barrier="hocbf", guard=None``              HOCBF of Xiao & Belta
-``headway``      ``barrier="headway", guard=None``            time-headway CBF (Ames et al.)
-================ ============================================ ===========================
+The filter presets that configs name (``filter``, ``filters``) are in
+:mod:`ncbf_gym.presets`.
 """
 
 from __future__ import annotations
@@ -38,8 +28,6 @@ import yaml
 from ncbf_gym.errors import ConfigError
 
 __all__ = [
-    "FILTERS",
-    "FILTER_LABELS",
     "config_path",
     "load_yaml",
     "check_keys",
@@ -48,26 +36,7 @@ __all__ = [
     "check_str",
     "check_bool",
     "check_choice",
-    "wrap_filter",
 ]
-
-FILTERS: dict[str, dict[str, Any] | None] = {
-    "none": None,
-    "ncbf_paper": {"barrier": "ncbf", "guard": None},
-    "ncbf": {"barrier": "ncbf", "guard": "braking"},
-    "hocbf": {"barrier": "hocbf", "guard": None},
-    "headway": {"barrier": "headway", "guard": None},
-}
-"""Filter presets by name: ``SafetyFilterWrapper`` arguments, ``None`` for no filter."""
-
-FILTER_LABELS = {
-    "none": "none",
-    "ncbf_paper": "NCBF (paper)",
-    "ncbf": "NCBF + guard",
-    "hocbf": "HOCBF",
-    "headway": "headway CBF",
-}
-"""Display names of the filter presets (tables, plots)."""
 
 
 def config_path(name: str) -> Path:
@@ -162,21 +131,3 @@ def check_choice(where: str, value: Any, valid: Sequence[Any]) -> Any:
     if isinstance(value, (list, dict)) or value not in valid:
         raise ConfigError(f"unknown {where} {value!r}; valid choices are {list(valid)}")
     return value
-
-
-def wrap_filter(env: Any, name: str, **options: Any) -> Any:
-    """``env`` behind the filter preset ``name`` (:data:`FILTERS`); ``none`` returns ``env``.
-
-    Args:
-        env: A Gymnasium ACC env.
-        name: A :data:`FILTERS` name.
-        **options: More :class:`~ncbf_gym.wrappers.SafetyFilterWrapper` arguments
-            (``time_solver``, ``log_path``, gains).
-    """
-    check_choice("filter", name, tuple(FILTERS))
-    preset = FILTERS[name]
-    if preset is None:
-        return env
-    from ncbf_gym.wrappers import SafetyFilterWrapper
-
-    return SafetyFilterWrapper(env, **preset, **options)
