@@ -1,20 +1,20 @@
-"""Policies for the ACC environments: one protocol (:mod:`agents.base`), several agents.
+"""Policies for the ACC environments: one protocol (:mod:`ncbf_gym.agents.base`), several agents.
 
-============== =================================================== =====================
+============== =================================================== ===============================
 name           agent                                               module
-============== =================================================== =====================
-``idm``        Intelligent Driver Model (highway-env's constants)  :mod:`agents.idm`
-``random``     uniform random actions in ``[-1, 1]``                :mod:`agents.random`
-``constant``   a fixed action (``action=...``)                     :mod:`agents.constant`
-``full_throttle`` action 1 (``ca M g``) on every step              :mod:`agents.constant`
-``paper_qp``   the paper's NCBF-CLF-QP controller                  :mod:`agents.paper_qp`
-``ppo``        a stable-baselines3 PPO policy (``model=...``)      :mod:`agents.ppo`
-============== =================================================== =====================
+============== =================================================== ===============================
+``idm``        Intelligent Driver Model (highway-env's constants)  :mod:`ncbf_gym.agents.idm`
+``random``     uniform random actions in ``[-1, 1]``                :mod:`ncbf_gym.agents.random`
+``constant``   a fixed action (``action=...``)                     :mod:`ncbf_gym.agents.constant`
+``full_throttle`` action 1 (``ca M g``) on every step              :mod:`ncbf_gym.agents.constant`
+``paper_qp``   the paper's NCBF-CLF-QP controller                  :mod:`ncbf_gym.agents.paper_qp`
+``ppo``        a stable-baselines3 PPO policy (``model=...``)      :mod:`ncbf_gym.agents.ppo`
+============== =================================================== ===============================
 
 Every agent has ``act(obs) -> action`` and stable-baselines3's ``predict``, so an agent and
 an SB3 model can stand in for each other::
 
-    from agents import make_agent
+    from ncbf_gym.agents import make_agent
     agent = make_agent("idm", params=env.unwrapped.params)
     action, _ = agent.predict(obs)
 
@@ -28,19 +28,19 @@ import importlib
 import inspect
 from typing import Any
 
-from agents.base import Agent, Policy
+from ncbf_gym.agents.base import Agent, Policy
 from ncbf_gym.errors import ConfigError
 from ncbf_gym.params import ACCParams
 
 __all__ = ["AGENTS", "Agent", "Policy", "agent_class", "make_agent"]
 
 _CLASSES = {
-    "idm": ("agents.idm", "IDMAgent"),
-    "random": ("agents.random", "RandomAgent"),
-    "constant": ("agents.constant", "ConstantAgent"),
-    "full_throttle": ("agents.constant", "FullThrottle"),
-    "paper_qp": ("agents.paper_qp", "PaperQPAgent"),
-    "ppo": ("agents.ppo", "PPOAgent"),
+    "idm": ("ncbf_gym.agents.idm", "IDMAgent"),
+    "random": ("ncbf_gym.agents.random", "RandomAgent"),
+    "constant": ("ncbf_gym.agents.constant", "ConstantAgent"),
+    "full_throttle": ("ncbf_gym.agents.constant", "FullThrottle"),
+    "paper_qp": ("ncbf_gym.agents.paper_qp", "PaperQPAgent"),
+    "ppo": ("ncbf_gym.agents.ppo", "PPOAgent"),
 }
 
 AGENTS = tuple(_CLASSES)

@@ -93,7 +93,7 @@ class Agent:
     """Base class of the built-in agents: implement :meth:`act`, get ``predict`` for free.
 
     Attributes:
-        name: Short name of the agent (as :func:`agents.make_agent` knows it).
+        name: Short name of the agent (as :func:`ncbf_gym.agents.make_agent` knows it).
         params: The model parameters the agent was built for.
         force_map: Forces [N] <-> actions ``[-1, 1]`` of ``params``' input limits.
     """

@@ -7,7 +7,7 @@ from typing import Any
 
 import numpy as np
 
-from agents.base import Agent, observation
+from ncbf_gym.agents.base import Agent, observation
 from ncbf_gym.errors import ConfigError
 from ncbf_gym.params import ACCParams
 

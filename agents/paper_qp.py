@@ -6,7 +6,7 @@ from typing import Any
 
 import numpy as np
 
-from agents.base import Agent, observation
+from ncbf_gym.agents.base import Agent, observation
 from ncbf_gym.dynamics import resistance
 from ncbf_gym.filter import SafetyFilter
 from ncbf_gym.params import ACCParams

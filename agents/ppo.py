@@ -13,14 +13,19 @@ name           trained on ``ncbf_gym/ACC-v0`` with
 Observations are physical (``[v, z, v_lead]`` in m/s, m, m/s); the policy divides them by
 fixed scales inside its feature extractor (:class:`ScaledObs`), so a loaded model's
 ``predict`` takes the environment's raw observation: the model itself is a policy in the
-sense of :mod:`agents.base`.
+sense of :mod:`ncbf_gym.agents.base`.
 
 Needs the ``rl`` extra (``pip install "ncbf-gym[rl]"``).
 """
 
 from __future__ import annotations
 
+import base64
 import functools
+import io
+import json
+import pickle
+import zipfile
 from collections.abc import Sequence
 from importlib import resources
 from pathlib import Path
@@ -28,7 +33,7 @@ from typing import Any
 
 import numpy as np
 
-from agents.base import Agent, observation, observations
+from ncbf_gym.agents.base import Agent, observation, observations
 from ncbf_gym.errors import ConfigError, NCBFError
 from ncbf_gym.params import ACCParams
 
@@ -105,8 +110,61 @@ def model_path(model: str | Path) -> Path:
     )
 
 
+_RENAMED_MODULES = {"agents.ppo": "ncbf_gym.agents.ppo"}
+"""Old module name -> new: model files saved while ``agents/`` was installed as the
+top-level package ``agents`` (the shipped models among them) name the feature extractor
+``agents.ppo.ScaledObs``."""
+
+
+class _RenamingUnpickler(pickle.Unpickler):
+    """An unpickler that finds the classes of :data:`_RENAMED_MODULES` under their new names."""
+
+    def find_class(self, module: str, name: str) -> Any:
+        return super().find_class(_RENAMED_MODULES.get(module, module), name)
+
+
+def _renamed_objects(path: Path) -> dict[str, Any]:
+    """``PPO.load``'s ``custom_objects``: the file's ``policy_kwargs`` under today's names.
+
+    Args:
+        path: A model file saved by stable-baselines3.
+
+    Returns:
+        ``{"policy_kwargs": ...}``, or ``{}`` if the file has no pickled ``policy_kwargs`` or
+        they cannot be read here (stable-baselines3 then reads and reports them as usual).
+    """
+    try:
+        with zipfile.ZipFile(path) as archive:
+            data = json.loads(archive.read("data"))
+        raw = base64.b64decode(data["policy_kwargs"][":serialized:"])
+        return {"policy_kwargs": _RenamingUnpickler(io.BytesIO(raw)).load()}
+    except (
+        OSError,
+        KeyError,
+        TypeError,
+        ValueError,
+        zipfile.BadZipFile,
+        ImportError,
+        AttributeError,
+        EOFError,
+        pickle.UnpicklingError,
+    ):
+        return {}
+
+
 def load_ppo(model: str | Path):
-    """Load a stable-baselines3 PPO model on the CPU (a shipped name or a path)."""
+    """Load a stable-baselines3 PPO model on the CPU (a shipped name or a path).
+
+    Files saved before ``agents/`` was installed as :mod:`ncbf_gym.agents` (the shipped
+    models among them) name the feature extractor ``agents.ppo.ScaledObs``; they load with
+    :class:`ScaledObs` of this module.
+
+    Args:
+        model: A shipped model name (:data:`SHIPPED_MODELS`) or the path of a ``.zip``.
+
+    Raises:
+        ConfigError: The model is not found.
+    """
     sb3, _ = _sb3()
     path = model_path(model)
     if not path.is_file():
@@ -114,7 +172,7 @@ def load_ppo(model: str | Path):
             f"shipped PPO model {str(model)!r} is missing at {path}: reinstall ncbf-gym or "
             "run scripts/train_models.sh"
         )
-    return sb3.PPO.load(str(path), device="cpu")
+    return sb3.PPO.load(str(path), device="cpu", custom_objects=_renamed_objects(path))
 
 
 @functools.lru_cache(maxsize=8)

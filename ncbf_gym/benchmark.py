@@ -124,14 +124,14 @@ _SCENARIO_KEYS = ("lead", "v0", "z0")
 # ---------------------------------------------------------------------- config
 @dataclasses.dataclass(frozen=True)
 class AgentSpec:
-    """An agent of the grid: :func:`agents.make_agent` ``name`` and its options."""
+    """An agent of the grid: :func:`ncbf_gym.agents.make_agent` ``name`` and its options."""
 
     name: str
     options: tuple[tuple[str, Any], ...] = ()
 
     def build(self, params: ACCParams):
         """A fresh agent for ``params``."""
-        from agents import make_agent
+        from ncbf_gym.agents import make_agent
 
         return make_agent(self.name, params=params, **dict(self.options))
 
@@ -162,7 +162,7 @@ class ScenarioSpec:
 
 
 def _agent_spec(label: str, value: Any, params: ACCParams) -> AgentSpec:
-    from agents import AGENTS, agent_options
+    from ncbf_gym.agents import AGENTS, agent_options
 
     where = f"agents.{label}"
     if not isinstance(value, Mapping) or "name" not in value:
@@ -178,7 +178,7 @@ def _agent_spec(label: str, value: Any, params: ACCParams) -> AgentSpec:
     if name == "ppo":
         import importlib.util
 
-        from agents.ppo import SHIPPED_MODELS
+        from ncbf_gym.agents.ppo import SHIPPED_MODELS
 
         if importlib.util.find_spec("stable_baselines3") is None:
             raise ConfigError(

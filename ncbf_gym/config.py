@@ -1,6 +1,7 @@
 """Loading the YAML configs shipped with ncbf-gym, and the strict checks their loaders share.
 
-Files (package data in ``ncbf_gym/configs/``, so ``pip install .`` has them):
+Files (package data of :mod:`ncbf_gym.configs`, so ``pip install .`` has them; in the
+repository they are the top-level ``configs/`` folder):
 
 * ``benchmark.yaml``: the default grid of ``ncbf-gym benchmark``
   (:class:`ncbf_gym.benchmark.BenchmarkConfig`);
@@ -40,8 +41,12 @@ __all__ = [
 
 
 def config_path(name: str) -> Path:
-    """Path of a shipped config file, e.g. ``config_path("benchmark.yaml")``."""
-    return Path(str(resources.files("ncbf_gym") / "configs" / name))
+    """Path of a shipped config file, e.g. ``config_path("benchmark.yaml")``.
+
+    Args:
+        name: A file name of the package data of :mod:`ncbf_gym.configs`.
+    """
+    return Path(str(resources.files("ncbf_gym.configs") / name))
 
 
 def load_yaml(path: str | Path) -> dict[str, Any]:

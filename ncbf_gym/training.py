@@ -1,5 +1,5 @@
 """``ncbf-gym train``: PPO (stable-baselines3) on the ACC environments, with or without a
-safety filter, configured by ``configs/ppo.yaml``.
+safety filter, configured by ``configs/ppo.yaml`` (:mod:`ncbf_gym.configs`).
 
 The config follows rl-baselines3-zoo's ``hyperparams/ppo.yml``: one block per env id; the
 keys of a block are the run's settings (:data:`RUN_KEYS`) and, beside them, keyword
@@ -8,7 +8,7 @@ out-of-range values are a :class:`~ncbf_gym.errors.ConfigError` before any work 
 
 A run writes into its output directory:
 
-* ``model.zip``: the trained model (``agents.ppo.load_ppo(path)`` or ``PPO.load``);
+* ``model.zip``: the trained model (``ncbf_gym.agents.ppo.load_ppo(path)`` or ``PPO.load``);
 * ``config.yaml``: the resolved config (env id, every setting, every PPO argument);
 * ``train_summary.json``: totals over training (steps, episodes, collisions, violations,
   interventions, infeasible QPs) and the final evaluation;
@@ -470,7 +470,7 @@ def train(config: PPOConfig, out: str | Path, *, progress: bool | None = None) -
     from stable_baselines3.common.monitor import Monitor
     from stable_baselines3.common.vec_env import DummyVecEnv
 
-    from agents.ppo import train_ppo
+    from ncbf_gym.agents.ppo import train_ppo
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)

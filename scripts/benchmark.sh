@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Regenerates the benchmark table and pictures quoted in README.md (a thin call of the CLI):
-# the default grid of ncbf_gym/configs/benchmark.yaml with the shipped PPO models.
+# the default grid of configs/benchmark.yaml with the shipped PPO models.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 ncbf-gym benchmark --out results/benchmark

@@ -4,15 +4,16 @@ the paper QP against reproduce, the shipped PPO models, and bad names."""
 from __future__ import annotations
 
 import math
+import sys
 
 import gymnasium as gym
 import numpy as np
 import pytest
 
-from agents import AGENTS, Policy, make_agent
-from agents.idm import IDMAgent
-from agents.ppo import SHIPPED_MODELS, load_ppo, model_path
 from ncbf_gym import ACCEnv, ACCParams, ConfigError, SafetyFilterWrapper
+from ncbf_gym.agents import AGENTS, Policy, make_agent
+from ncbf_gym.agents.idm import IDMAgent
+from ncbf_gym.agents.ppo import SHIPPED_MODELS, ScaledObs, load_ppo, model_path
 from ncbf_gym.dynamics import resistance
 from ncbf_gym.registration import ACC_ID
 
@@ -122,6 +123,17 @@ def test_shipped_ppo_models_are_sb3_policies(name):
     a_model, _ = model.predict(obs, deterministic=True)
     a_agent = make_agent("ppo", model=name).act(obs)
     np.testing.assert_allclose(a_agent, a_model, rtol=0, atol=0)
+
+
+@pytest.mark.parametrize("name", SHIPPED_MODELS)
+def test_shipped_ppo_models_load_without_the_old_agents_package(name, monkeypatch):
+    # they were saved while agents/ was the top-level package `agents`: their pickled
+    # policy_kwargs name agents.ppo.ScaledObs, which must not be imported (another
+    # distribution may own the name, or a checkout's agents/ may shadow it)
+    monkeypatch.setitem(sys.modules, "agents", None)  # `import agents` raises
+    model = load_ppo(name)
+    assert type(model.policy.features_extractor) is ScaledObs
+    assert model.policy.features_extractor.scale.tolist() == [30.0, 100.0, 30.0]
 
 
 def test_shipped_ppo_follows_the_paper_lead_with_the_filter():

@@ -13,8 +13,8 @@ import numpy as np
 import pytest
 import yaml
 
-from agents import AGENTS, make_agent
 from ncbf_gym import ACCEnv, ACCParams, SafetyFilter, dynamics
+from ncbf_gym.agents import AGENTS, make_agent
 from ncbf_gym.config import config_path
 from ncbf_gym.envs.vector import ACCVectorEnv
 from ncbf_gym.errors import ConfigError, InputError, NCBFError

@@ -11,8 +11,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from agents import make_agent
 from ncbf_gym import ACCEnv, ACCParams
+from ncbf_gym.agents import make_agent
 from ncbf_gym.envs.vector import ACCVectorEnv
 from ncbf_gym.qp import OPTIMALITY_TOL
 from ncbf_gym.soak import run_soak

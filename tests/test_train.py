@@ -65,7 +65,7 @@ def test_tiny_training_run_with_the_filter(tmp_path, capsys):
     assert all(0.0 < r <= 1.0 for r in scalars["safety/intervention_rate"])
     assert all(c == 0 for c in scalars["safety/collisions"])
 
-    from agents.ppo import PPOAgent
+    from ncbf_gym.agents.ppo import PPOAgent
 
     agent = PPOAgent(out / "model.zip")  # the saved model loads as an agent
     assert agent.act([20.0, 100.0, 13.89]).shape == (1,)

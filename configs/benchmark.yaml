@@ -2,7 +2,7 @@
 # Each (agent, filter, scenario) is a cell; each seed is one episode of max_steps steps of
 # ncbf_gym/ACC-v0 reset with that seed (v0 ~ U[0, 30] m/s unless the scenario sets v0;
 # z0 = 100 m; the random lead and the random agent are seeded by it too).
-agents:                        # label -> {name: agents.make_agent name, **options}
+agents:                        # label -> {name: ncbf_gym.agents.make_agent name, **options}
   idm: {name: idm}             # Intelligent Driver Model, highway-env's constants
   random: {name: random}       # uniform actions in [-1, 1]
   full_throttle: {name: full_throttle}
