@@ -58,9 +58,7 @@ import numpy as np
 import yaml
 
 from ncbf_gym import __version__, record
-from ncbf_gym.configs import (
-    FILTER_LABELS,
-    FILTERS,
+from ncbf_gym.config import (
     check_choice,
     check_float,
     check_int,
@@ -68,12 +66,12 @@ from ncbf_gym.configs import (
     check_str,
     config_path,
     load_yaml,
-    wrap_filter,
 )
 from ncbf_gym.errors import ConfigError
 from ncbf_gym.lead import LEAD_PROFILES, make_lead
 from ncbf_gym.metrics import METRICS, Trajectory, episode_metrics
 from ncbf_gym.params import ACCParams
+from ncbf_gym.presets import FILTER_LABELS, FILTERS, wrap_filter
 from ncbf_gym.registration import ACC_ID, MAX_EPISODE_STEPS
 
 __all__ = [
@@ -126,14 +124,14 @@ _SCENARIO_KEYS = ("lead", "v0", "z0")
 # ---------------------------------------------------------------------- config
 @dataclasses.dataclass(frozen=True)
 class AgentSpec:
-    """An agent of the grid: :func:`agents.make_agent` ``name`` and its options."""
+    """An agent of the grid: :func:`ncbf_gym.agents.make_agent` ``name`` and its options."""
 
     name: str
     options: tuple[tuple[str, Any], ...] = ()
 
     def build(self, params: ACCParams):
         """A fresh agent for ``params``."""
-        from agents import make_agent
+        from ncbf_gym.agents import make_agent
 
         return make_agent(self.name, params=params, **dict(self.options))
 
@@ -164,7 +162,7 @@ class ScenarioSpec:
 
 
 def _agent_spec(label: str, value: Any, params: ACCParams) -> AgentSpec:
-    from agents import AGENTS, agent_options
+    from ncbf_gym.agents import AGENTS, agent_options
 
     where = f"agents.{label}"
     if not isinstance(value, Mapping) or "name" not in value:
@@ -180,7 +178,7 @@ def _agent_spec(label: str, value: Any, params: ACCParams) -> AgentSpec:
     if name == "ppo":
         import importlib.util
 
-        from agents.ppo import SHIPPED_MODELS
+        from ncbf_gym.agents.ppo import SHIPPED_MODELS
 
         if importlib.util.find_spec("stable_baselines3") is None:
             raise ConfigError(
@@ -253,7 +251,7 @@ class BenchmarkConfig:
 
     Attributes:
         agents: Agent label -> :class:`AgentSpec`, in grid order.
-        filters: Filter presets (:data:`ncbf_gym.configs.FILTERS` names).
+        filters: Filter presets (:data:`ncbf_gym.presets.FILTERS` names).
         scenarios: Scenario label -> :class:`ScenarioSpec`.
         seeds: Seeds; each is one episode per cell.
         max_steps: Episode length [steps] (300 = 30 s).

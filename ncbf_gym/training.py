@@ -1,5 +1,5 @@
 """``ncbf-gym train``: PPO (stable-baselines3) on the ACC environments, with or without a
-safety filter, configured by ``configs/ppo.yaml``.
+safety filter, configured by ``configs/ppo.yaml`` (:mod:`ncbf_gym.configs`).
 
 The config follows rl-baselines3-zoo's ``hyperparams/ppo.yml``: one block per env id; the
 keys of a block are the run's settings (:data:`RUN_KEYS`) and, beside them, keyword
@@ -8,7 +8,7 @@ out-of-range values are a :class:`~ncbf_gym.errors.ConfigError` before any work 
 
 A run writes into its output directory:
 
-* ``model.zip``: the trained model (``agents.ppo.load_ppo(path)`` or ``PPO.load``);
+* ``model.zip``: the trained model (``ncbf_gym.agents.ppo.load_ppo(path)`` or ``PPO.load``);
 * ``config.yaml``: the resolved config (env id, every setting, every PPO argument);
 * ``train_summary.json``: totals over training (steps, episodes, collisions, violations,
   interventions, infeasible QPs) and the final evaluation;
@@ -45,8 +45,7 @@ import numpy as np
 import yaml
 
 from ncbf_gym import __version__, record
-from ncbf_gym.configs import (
-    FILTERS,
+from ncbf_gym.config import (
     check_bool,
     check_choice,
     check_float,
@@ -54,10 +53,10 @@ from ncbf_gym.configs import (
     check_keys,
     config_path,
     load_yaml,
-    wrap_filter,
 )
 from ncbf_gym.errors import ConfigError
 from ncbf_gym.lead import LEAD_PROFILES
+from ncbf_gym.presets import FILTERS, wrap_filter
 from ncbf_gym.registration import ACC_ID
 
 try:
@@ -168,7 +167,7 @@ class PPOConfig:
         policy: SB3 policy name.
         n_envs: Environments stepped together (``DummyVecEnv``).
         seed: Seed of SB3 and the environments.
-        filter: Filter preset (:data:`ncbf_gym.configs.FILTERS`) around every training env.
+        filter: Filter preset (:data:`ncbf_gym.presets.FILTERS`) around every training env.
         env_kwargs: ``gym.make`` keyword arguments (``lead``, ``v0``, ``z0``, ``params``).
         obs_scale: Observation scales ``[v, z, v_lead]`` [m/s, m, m/s] inside the policy.
         eval_episodes: Episodes per lead profile of the final evaluation.
@@ -475,7 +474,7 @@ def train(config: PPOConfig, out: str | Path, *, progress: bool | None = None) -
     from stable_baselines3.common.monitor import Monitor
     from stable_baselines3.common.vec_env import DummyVecEnv
 
-    from agents.ppo import train_ppo
+    from ncbf_gym.agents.ppo import train_ppo
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
