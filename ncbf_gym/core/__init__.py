@@ -14,3 +14,15 @@ Gymnasium, no environment, no wrapper and no solver.
 * :mod:`ncbf_gym.core.qp` -- the rows of the scaled QP, its exact solution and fallback,
   one state and a batch.
 """
+
+import os
+
+import numba
+
+if "NUMBA_THREADING_LAYER" not in os.environ:
+    # numba's workqueue layer: its threads sleep between batches, where OpenMP's spin, which
+    # on a 2-core machine slows the main thread and every other process (16,384 RK4
+    # periods on 2 threads: 2.3 ms with workqueue, 11.9 ms with OpenMP beside a test run).
+    # It takes one parallel batch at a time per process; set NUMBA_THREADING_LAYER to
+    # choose another layer.
+    numba.config.THREADING_LAYER = "workqueue"
