@@ -1,15 +1,23 @@
-"""Property-based tests of the safety filter (hypothesis) over states, lead speeds, nominal
-inputs (extremes included) and every barrier x guard x clf x backend combination.
+"""Property-based tests of the safety filter (hypothesis) against the independent reference
+of ``tests/reference.py`` (the QP written out from its definition and solved by brute
+force), over states, lead speeds, nominal inputs (extremes included) and every barrier x
+guard x clf x backend combination.
 
 Properties, for every certified input:
 
 * it is finite and within the input limits ``[-cd M g, ca M g]``, always;
-* where the QP is feasible it satisfies every row (input, speed, barrier, guard, CLF) to
-  ``ROW_TOL`` (analytic) or :data:`ncbf_gym.qp.VERIFY_TOL` (a numeric backend), and it is
-  optimal: no input of the feasible interval has a lower cost (analytic), and a numeric
-  backend's input is within :data:`ncbf_gym.qp.OPTIMALITY_TOL` of the exact one;
-* where the QP is infeasible ``feasible`` is False, ``status`` is ``infeasible`` and the
-  input is the documented fallback (DESIGN.md section 2);
+* ``feasible`` is the reference's verdict (except within ``BAND`` of the boundary, where
+  round-off decides; a numeric backend's point may be accepted within its verification
+  tolerance of an empty interval);
+* where the QP is feasible: every row (input, speed, barrier, guard, CLF), evaluated by
+  the reference, holds at the input and slack to ``ROW_TOL`` (analytic) or
+  ``VERIFY_TOL`` (a numeric backend); the input is the reference optimum (to
+  ``A_TOL``; a numeric backend's to ``OPTIMALITY_TOL``), no point of a fine grid of the
+  reference's feasible interval costs less, and ``active`` names a row that is tight
+  there (or ``none``/``clf`` where no bound moved the input);
+* where it is infeasible: ``fallback``, status ``infeasible`` (or a reported failure) and
+  the input is the reference fallback, built from the documented description;
+* the barrier and guard values are the reference's, the slack covers the CLF row;
 * the batched and the scalar filters agree bit for bit, and so do ACCVectorEnv +
   VectorSafetyFilterWrapper and SafetyFilterWrapper(ACCEnv).
 """
@@ -20,21 +28,35 @@ import itertools
 
 import numpy as np
 import pytest
+import qpsolvers
+import reference as ref
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from ncbf_gym import ACCEnv, ACCParams, SafetyFilter, barriers
+from ncbf_gym import ACCEnv, ACCParams
 from ncbf_gym.envs.vector import ACCVectorEnv
-from ncbf_gym.qp import OPTIMALITY_TOL, VERIFY_TOL, assemble, backend_names
 from ncbf_gym.wrappers import SafetyFilterWrapper, VectorSafetyFilterWrapper
 
 P = ACCParams()
 CONFIGS = list(
     itertools.product(["ncbf", "hocbf", "headway", "none"], ["braking", None], [False, True])
 )
-BACKENDS = backend_names()  # analytic, proxsuite and every installed qpsolvers solver
+NUMERIC = ["proxsuite", *sorted(qpsolvers.available_solvers)]
+"""The filter's numeric backends: proxsuite and every installed qpsolvers solver."""
+BACKENDS = ["analytic", *NUMERIC]
 ROW_TOL = 1e-9
 """Tolerance of the analytic input on a row [m/s^2] (the clamp is exact; u = a M rounds)."""
+A_TOL = 1e-11
+"""Largest distance of the analytic input from the reference optimum or fallback [m/s^2]
+(1.65e-8 N); the two differ by round-off (measured below 1e-13)."""
+BAND = 1e-9
+"""States whose reference margin is within this of 0 [m/s^2] may get either verdict."""
+VERIFY_TOL = 1e-6
+"""The filter's documented check of a numeric backend's point: 1e-6 m/s^2 on a row
+(1.65e-3 N at the paper's mass) and 1e-6 m^2/s^3 on the CLF row."""
+OPTIMALITY_TOL = 5e-6
+"""The documented largest distance of an accepted numeric input from the exact optimum
+[m/s^2] (8.25e-3 N)."""
 EXAMPLES = {"analytic": 300}
 """Hypothesis examples per backend (numeric backends solve each state one by one)."""
 NUMERIC_EXAMPLES = 25
@@ -72,78 +94,93 @@ EXTREMES_NUMERIC = list(
 """The smaller grid for numeric backends (24 states: proxsuite may take 0.1 s on one)."""
 
 
+def _config(barrier, guard, clf) -> ref.Config:
+    return ref.Config(barrier=barrier, guard=guard == "braking", clf=clf, params=P)
+
+
 # ---------------------------------------------------------------------- the check
-def _qp(flt: SafetyFilter, v, z, vl, u):
-    rows = []
-    lie = flt.barrier_lie(v, z, vl)
-    if lie is not None:
-        rows.append(("barrier", lie, flt.barrier_gain()))
-    if flt.guard == "braking":
-        rows.append(("guard", barriers.braking_guard(v, z, vl, flt.params), flt.guard_gain))
-    clf = barriers.clf(v, flt.params) if flt.clf else None
-    return assemble(v, u, rows, clf, flt.params)
-
-
-def _cost(qp, i, a):
-    """The QP's cost of input ``a`` [m/s^2] with the optimal slack."""
-    delta = np.maximum(0.0, qp.clf[0][i] * a + qp.clf[1][i]) if qp.clf is not None else 0.0
-    return (a - qp.a_ref[i]) ** 2 + qp.p * delta**2
-
-
-def _expected_fallback(qp, i) -> float:
-    """DESIGN.md section 2: drop the speed rows; if the safety rows and the input limits
-    still leave an interval, clamp into it; else the input nearest what the safety rows
-    ask for, within the input limits [m/s^2]."""
-    a_star = qp.unconstrained()[i]
-    lo2, hi2, *_ = qp.interval(speed=False)
-    if lo2[i] <= hi2[i]:
-        return float(min(max(a_star, lo2[i]), hi2[i]))
-    lo3, hi3, *_ = qp.interval(speed=False, inputs=False)
-    target = (hi3[i] if hi3[i] < qp.input_lo[i] else lo3[i]) if lo3[i] <= hi3[i] else hi3[i]
-    return float(min(max(target, qp.input_lo[i]), qp.input_hi[i]))
-
-
-def check_filter(flt: SafetyFilter, exact: SafetyFilter, rows: list[tuple]) -> None:
+def check_filter(cfg: ref.Config, solver: str, rows: list[tuple], flt=None) -> ref.Solution:
     """Every property of the module docstring for the states ``rows``."""
+    flt = flt or cfg.filter(solver)
     v, z, vl, u = (np.array(c, dtype=np.float64) for c in zip(*rows, strict=True))
     res = flt.certify(v, z, vl, u)
-    ref = exact.certify(v, z, vl, u)
-    numeric = flt.backend is not None
+    sol = ref.solve(cfg, v, z, vl, u)
+    qp = sol.qp
+    numeric = solver != "analytic"
     assert np.all(np.isfinite(res.u)), res.u
     assert np.all((res.u >= P.u_min) & (res.u <= P.u_max)), res.u
     for field in ("slack", "barrier", "guard", "correction"):
         assert np.all(np.isfinite(getattr(res, field))), field
-    qp = _qp(exact, v, z, vl, u)
-    lo, hi, _, _, const_ok = qp.interval()
-    exact_feasible = (lo <= hi) & const_ok
-    np.testing.assert_array_equal(ref.feasible, exact_feasible)
+    # The values of the functions, and the definitions of the derived fields.
+    np.testing.assert_allclose(res.barrier, qp.barrier_value, rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(res.guard, qp.guard_value, rtol=1e-12, atol=1e-12)
+    np.testing.assert_array_equal(res.correction, res.u - u)
+    np.testing.assert_array_equal(res.intervened, np.abs(res.u - u) > 1e-2)
+    np.testing.assert_array_equal(res.fallback, ~res.feasible)
     a = res.u / P.M
     status = res.status.astype(str)
     assert not any(s.startswith("failed") for s in status if not numeric), status
+    clear = np.abs(sol.margin) > BAND
+    viol = ref.max_violation(sol, a, res.slack)
+    free = ref.free_minimiser(qp)
+    tight = ref.tight_rows(sol, a, tol=1e-9)
     for i in range(v.size):
-        tol = VERIFY_TOL if numeric else ROW_TOL
+        state = rows[i]
+        failed = status[i].startswith("failed")  # the exact solution applied instead
+        accepted = numeric and not failed  # the backend's own point was applied
+        if clear[i]:
+            assert res.feasible[i] == sol.feasible[i], (state, sol.margin[i])
+        if res.feasible[i] != sol.feasible[i]:
+            # Within BAND of an empty (or one-point) interval round-off decides, and a
+            # backend's point is accepted within its verification tolerance.
+            band = 2 * VERIFY_TOL if accepted else BAND
+            assert abs(sol.margin[i]) <= band, (state, sol.margin[i])
+            if res.feasible[i]:
+                assert viol[i] <= (VERIFY_TOL if accepted else BAND), (state, viol[i])
+            continue
         if res.feasible[i]:
-            assert status[i] in ("optimal", "solved") or status[i].startswith("failed")
-            assert not res.fallback[i]
-            viol = qp.violation(np.array(a[i]), np.array(res.slack[i]))
-            assert float(np.ravel(viol)[i]) <= tol, (rows[i], float(np.ravel(viol)[i]))
-            if exact_feasible[i]:
-                # The exact input is optimal: nothing in the interval costs less (a grid) ...
-                grid = np.linspace(lo[i], hi[i], 2001)
-                best = float(np.min(_cost(qp, i, grid)))
-                exact_cost = float(_cost(qp, i, ref.u[i] / P.M))
-                assert exact_cost <= best + 1e-9 * max(1.0, best), (rows[i], exact_cost, best)
-                # ... and the filter's input is it (a numeric backend's within its tolerance).
-                gap = abs(a[i] - ref.u[i] / P.M)
-                assert gap <= (OPTIMALITY_TOL if numeric else 0.0), (rows[i], gap)
-            else:  # a numeric point inside the verification band of an empty interval
-                assert numeric and lo[i] - hi[i] <= 2 * VERIFY_TOL, rows[i]
+            assert status[i] in (("solved",) if numeric else ("optimal",)) or failed, status[i]
+            tol = VERIFY_TOL if accepted else ROW_TOL
+            assert viol[i] <= tol, (state, viol[i])
+            # The reference optimum, and nothing of a fine grid of the interval costs less.
+            gap = abs(a[i] - sol.a[i])
+            assert gap <= (OPTIMALITY_TOL if accepted else A_TOL), (state, gap)
+            grid = np.linspace(sol.lo[i], sol.hi[i], 4001)
+            best = float(np.min(ref.cost(qp, grid[None, :], idx=[i])))
+            mine = float(ref.cost(qp, np.array([a[i]]), idx=[i])[0])
+            slack = 1e-6 if accepted else 1e-12
+            assert mine <= best + slack * max(1.0, best), (state, mine, best)
+            if not numeric:
+                _check_active(res.active[i], sol, i, a[i], free[i], tight[i])
+                w_e = None if qp.clf is None else (qp.clf[0][i], qp.clf[1][i])
+                expected = 0.0 if w_e is None else max(0.0, w_e[0] * a[i] + w_e[1])
+                assert res.slack[i] == pytest.approx(expected, rel=1e-12, abs=1e-9), state
         else:
-            assert not exact_feasible[i], rows[i]  # a false "infeasible" is never reported
-            assert res.fallback[i]
-            assert status[i] == "infeasible" or status[i].startswith("failed"), status[i]
-            assert a[i] == pytest.approx(_expected_fallback(qp, i), abs=1e-12), rows[i]
-            assert res.u[i] == ref.u[i]  # the fallback is the analytic one, whoever solves
+            assert status[i] == "infeasible" or failed, status[i]
+            assert abs(a[i] - sol.a[i]) <= A_TOL, (state, a[i], sol.a[i], sol.fallback_step[i])
+            assert viol[i] > 0.0 or not clear[i], state  # an infeasible QP has no such point
+            if qp.clf is not None:  # the slack covers the CLF row at the applied input
+                assert qp.clf[0][i] * a[i] + qp.clf[1][i] - res.slack[i] <= 1e-9, state
+    return sol
+
+
+def _check_active(active, sol, i, a, free, tight) -> None:
+    """``active`` names the binding row: a row tight at ``a`` where a bound moved the input
+    away from the free minimiser; else ``clf`` where the CLF row pulls the reference
+    (``w a_ref + e > 0``), ``none`` where it does not."""
+    qp = sol.qp
+    if abs(a - free) > 1e-9 * max(1.0, abs(free)):
+        assert active in tight, (active, tight, a, free)
+        return
+    if qp.clf is None:
+        assert active == "none", active
+        return
+    w, e = qp.clf[0][i], qp.clf[1][i]
+    pull = w * qp.a_ref[i] + e
+    if abs(pull) > 1e-12 * (abs(w * qp.a_ref[i]) + abs(e)) + 1e-12:
+        assert active == ("clf" if pull > 0 else "none"), (active, pull)
+    else:  # the CLF row exactly at the reference: round-off decides
+        assert active in ("clf", "none"), active
 
 
 @pytest.fixture(scope="module")
@@ -153,7 +190,7 @@ def filters():
     def get(barrier, guard, clf, solver):
         key = (barrier, guard, clf, solver)
         if key not in cache:
-            cache[key] = SafetyFilter(barrier, guard, clf, solver=solver, params=P)
+            cache[key] = _config(barrier, guard, clf).filter(solver)
         return cache[key]
 
     return get
@@ -171,28 +208,44 @@ def test_filter_properties(filters, solver):
     )
     @given(config=st.sampled_from(CONFIGS), rows=batches)
     def run(config, rows):
-        check_filter(filters(*config, solver), filters(*config, "analytic"), rows)
+        check_filter(_config(*config), solver, rows, flt=filters(*config, solver))
 
     run()
 
 
-@pytest.mark.parametrize("solver", BACKENDS)
-@pytest.mark.parametrize(("barrier", "guard", "clf"), CONFIGS)
-def test_every_combination_on_extreme_states(filters, barrier, guard, clf, solver):
-    """Every barrier x guard x clf x backend on a fixed grid of extreme states."""
-    flt = filters(barrier, guard, clf, solver)
+def _extremes(filters, barrier, guard, clf, solver):
     grid = EXTREMES if solver == "analytic" else EXTREMES_NUMERIC
-    check_filter(flt, filters(barrier, guard, clf, "analytic"), grid)
-    res = flt.certify(*(np.array(c) for c in zip(*grid, strict=True)))
+    sol = check_filter(
+        _config(barrier, guard, clf), solver, grid, flt=filters(barrier, guard, clf, solver)
+    )
     if barrier != "none" or guard is not None:
-        assert res.feasible.any() and not res.feasible.all()  # both verdicts are exercised
+        assert sol.feasible.any() and not sol.feasible.all()  # both verdicts are exercised
+    else:
+        assert sol.feasible[np.array([s[0] for s in grid]) <= P.vmax].all()
+
+
+@pytest.mark.parametrize(("barrier", "guard", "clf"), CONFIGS)
+def test_every_combination_on_extreme_states(filters, barrier, guard, clf):
+    """Every barrier x guard x clf on a fixed grid of extreme states (analytic)."""
+    _extremes(filters, barrier, guard, clf, "analytic")
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("solver", NUMERIC)
+@pytest.mark.parametrize(("barrier", "guard", "clf"), CONFIGS)
+def test_every_combination_on_extreme_states_numeric(filters, barrier, guard, clf, solver):
+    """Every barrier x guard x clf x numeric backend on the smaller grid of extremes."""
+    _extremes(filters, barrier, guard, clf, solver)
 
 
 @settings(max_examples=300, deadline=None, derandomize=True)
-@given(config=st.sampled_from(CONFIGS), rows=batches)
-def test_batched_and_scalar_filters_agree_bit_for_bit(filters, config, rows):
+@given(config=st.sampled_from(CONFIGS), rows=batches, pad=st.integers(0, 40))
+def test_batched_and_scalar_filters_agree_bit_for_bit(filters, config, rows, pad):
+    """The states certified one by one as floats, and as one batch padded with ``pad``
+    further states (so that small and large batches are both covered)."""
     flt = filters(*config, "analytic")
-    batch = flt.certify(*(np.array(c, dtype=np.float64) for c in zip(*rows, strict=True)))
+    extra = [(20.0 + k, 30.0 + 3 * k, 13.89, 1000.0 * k) for k in range(pad)]
+    batch = flt.certify(*(np.array(c, dtype=np.float64) for c in zip(*rows, *extra, strict=True)))
     for i, (v, z, vl, u) in enumerate(rows):
         one = flt.certify(float(v), float(z), float(vl), float(u))
         for name in ("u", "feasible", "slack", "barrier", "guard", "active", "status"):

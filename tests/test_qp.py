@@ -1,91 +1,135 @@
-"""The exact analytic backend against daqp, quadprog and proxsuite on random states."""
+"""The filter's QP against numeric QP solvers called directly and against brute force.
+
+The QP is written out in ``tests/reference.py`` from its definition (scaled units, the
+rows of the filter's docstring, the barrier's Lie triple by torch autograd) and handed to
+daqp, quadprog and proxsuite through qpsolvers, which never see the package's code; and
+the analytic input is checked against a brute-force minimisation over a fine grid.
+"""
+
+import warnings
 
 import numpy as np
 import pytest
+import qpsolvers
+import reference as ref
 from helpers import random_states
-
-from ncbf_gym import SafetyFilter
-from ncbf_gym.qp import VERIFY_TOL
 
 BAND = 1e-6
 """Boundary band [m/s^2]: states whose feasible interval is empty or non-empty by less
-than this may get either verdict from a numeric solver; elsewhere verdicts must agree."""
+than this (the reference's margin) may get either verdict from a numeric solver;
+elsewhere verdicts must agree."""
+REL_TOL = 1e-9
+"""Relative agreement of the analytic input with an active-set solver: |u - u_solver| <=
+1e-9 max(1 N, |u_solver|) + ABS_TOL_N[solver] (the README's goal against daqp is 1e-9)."""
+ABS_TOL_N = {"quadprog": 0.0, "daqp": 1e-7}
+"""What the solver itself adds [N]: on these states daqp's inputs are up to 2.8e-8 N from
+the brute-force reference's (quadprog's 3.4e-11 N, the analytic filter's 3.6e-12 N)."""
+OPTIMALITY_TOL_N = 5e-6 * 1650.0
+"""The filter's documented largest distance of an accepted numeric input from the exact
+optimum: 5e-6 m/s^2, 8.25e-3 N at the paper's mass."""
 
 CONFIGS = [(b, clf) for b in ("ncbf", "hocbf", "headway", "none") for clf in (False, True)]
 
 
-def _interval_margin(flt, v, z, vl, u):
-    """``hi - lo`` of the exact interval (negative: infeasible), [m/s^2]."""
-    from ncbf_gym import barriers
-    from ncbf_gym.qp import assemble
+def _solve_directly(sol: ref.Solution, solver: str) -> np.ndarray:
+    """The input [N] of ``solver`` on each state's QP, NaN where it finds no point."""
+    u = np.full(sol.a.size, np.nan)
+    for i in range(sol.a.size):
+        problem = ref.matrices(sol, i)
+        if problem is None:  # a constant safety row fails: no point exists
+            continue
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            x = qpsolvers.solve_qp(*problem, solver=solver)
+        if x is not None:
+            u[i] = x[0] * sol.M
+    return u
 
-    rows = []
-    lie = flt.barrier_lie(v, z, vl)
-    if lie is not None:
-        rows.append(("barrier", lie, flt.barrier_gain()))
-    if flt.guard:
-        rows.append(("guard", barriers.braking_guard(v, z, vl, flt.params), flt.guard_gain))
-    qp = assemble(v, u, rows, barriers.clf(v, flt.params) if flt.clf else None, flt.params)
-    lo, hi, _, _, const_ok = qp.interval()
-    return np.where(const_ok, hi - lo, -np.inf)
 
-
-def _compare(barrier, clf, guard, solver, n, seed, tol_newton=None):
+def _states(barrier, clf, guard, n, seed):
+    cfg = ref.Config(barrier=barrier, guard=guard == "braking", clf=clf)
     v, z, vl, u = random_states(n, seed)
-    exact = SafetyFilter(barrier, guard, clf).certify(v, z, vl, u)
-    numeric = SafetyFilter(barrier, guard, clf, solver=solver).certify(v, z, vl, u)
-    status = numeric.status.astype(str)
-    assert not np.any(np.char.startswith(status, "failed")), set(status.tolist())
-    margin = _interval_margin(SafetyFilter(barrier, guard, clf), v, z, vl, u)
-    clear = np.abs(margin) > BAND
-    np.testing.assert_array_equal(exact.feasible[clear], numeric.feasible[clear])
-    both = exact.feasible & numeric.feasible
-    err = np.abs(exact.u[both] - numeric.u[both])
-    if tol_newton is None:  # relative agreement
-        assert np.all(err <= 1e-6 * np.maximum(1.0, np.abs(exact.u[both]))), err.max()
+    return cfg, (v, z, vl, u), ref.solve(cfg, v, z, vl, u)
+
+
+def _agree(res, sol, u_ref_solver, tol_newton=None, solver="quadprog"):
+    """The filter's result ``res`` against a solver's inputs: verdicts outside the band,
+    inputs where both found a point. Returns the largest input error [N]."""
+    found = ~np.isnan(u_ref_solver)
+    clear = np.abs(sol.margin) > BAND
+    np.testing.assert_array_equal(res.feasible[clear], found[clear])
+    np.testing.assert_array_equal(sol.feasible[clear], found[clear])  # the reference too
+    both = res.feasible & found
+    err = np.abs(res.u[both] - u_ref_solver[both])
+    if tol_newton is None:  # relative agreement, the README's goal
+        tol = REL_TOL * np.maximum(1.0, np.abs(u_ref_solver[both])) + ABS_TOL_N[solver]
+        assert np.all(err <= tol), err.max()
     else:
-        assert err.max() <= tol_newton
-    # Both verdicts occur, so the comparison is not vacuous.
-    if barrier != "none" or guard:
-        assert exact.feasible.sum() > 0.3 * n and (~exact.feasible).sum() > 0.02 * n
+        assert err.max() <= tol_newton, err.max()
     return err.max()
+
+
+def _both_verdicts(sol, barrier, guard):
+    if barrier != "none" or guard:  # both verdicts occur, so the comparison is not vacuous
+        n = sol.a.size
+        assert sol.feasible.sum() > 0.3 * n and (~sol.feasible).sum() > 0.02 * n
 
 
 @pytest.mark.parametrize("guard", [None, "braking"])
 @pytest.mark.parametrize(("barrier", "clf"), CONFIGS)
 @pytest.mark.parametrize("solver", ["daqp", "quadprog"])
 def test_analytic_agrees_with_active_set_solvers(solver, barrier, clf, guard):
-    _compare(barrier, clf, guard, solver, n=10_000, seed=CONFIGS.index((barrier, clf)))
+    cfg, states, sol = _states(barrier, clf, guard, n=4_000, seed=CONFIGS.index((barrier, clf)))
+    res = cfg.filter().certify(*states)
+    _agree(res, sol, _solve_directly(sol, solver), solver=solver)
+    _both_verdicts(sol, barrier, guard)
+
+
+@pytest.mark.parametrize(("barrier", "clf"), CONFIGS)
+@pytest.mark.parametrize("solver", ["daqp", "quadprog"])
+def test_numeric_backends_through_the_filter_agree_with_quadprog(solver, barrier, clf):
+    """The filter's numeric path (its own matrices, the verification) on 1,000 states:
+    no failure is reported and the inputs are the directly solved ones."""
+    cfg, states, sol = _states(barrier, clf, "braking", n=1_000, seed=20 + len(barrier))
+    res = cfg.filter(solver).certify(*states)
+    status = res.status.astype(str)
+    assert not np.any(np.char.startswith(status, "failed")), set(status.tolist())
+    _agree(res, sol, _solve_directly(sol, "quadprog"), tol_newton=OPTIMALITY_TOL_N)
+    _both_verdicts(sol, barrier, "braking")
 
 
 @pytest.mark.slow
 @pytest.mark.parametrize(("barrier", "clf"), CONFIGS)
 def test_proxsuite_agrees_to_a_millinewton(barrier, clf):
-    _compare(barrier, clf, "braking", "proxsuite", n=2_000, seed=7, tol_newton=1e-3)
+    cfg, states, sol = _states(barrier, clf, "braking", n=2_000, seed=7)
+    res = cfg.filter("proxsuite").certify(*states)
+    status = res.status.astype(str)
+    assert not np.any(np.char.startswith(status, "failed")), set(status.tolist())
+    _agree(res, sol, _solve_directly(sol, "quadprog"), tol_newton=1e-3)
 
 
 def test_analytic_solution_satisfies_every_row_and_is_optimal(params):
-    """Against a brute-force minimisation of the same cost over a fine grid of a."""
-    from ncbf_gym import barriers
-    from ncbf_gym.qp import assemble, solve_analytic
-
+    """Against a brute-force minimisation of the cost over a fine grid of the feasible
+    interval (20,001 points), with every row evaluated at the certified input."""
+    cfg = ref.Config(barrier="ncbf", guard=True, clf=True, params=params)
     v, z, vl, u = random_states(300, seed=11)
-    rows = [
-        ("barrier", barriers.ncbf(v, z, vl, params), params.K),
-        ("guard", barriers.braking_guard(v, z, vl, params), 1.0),
-    ]
-    qp = assemble(v, u, rows, barriers.clf(v, params), params)
-    sol = solve_analytic(qp)
+    res = cfg.filter().certify(v, z, vl, u)
+    sol = ref.solve(cfg, v, z, vl, u)
     feasible = sol.feasible
-    assert np.all(qp.violation(sol.a, sol.delta)[feasible] <= 1e-12)
-    lo, hi, *_ = qp.interval()
+    np.testing.assert_array_equal(res.feasible, feasible)
+    a = res.u / params.M
+    assert np.all(ref.max_violation(sol, a, res.slack)[feasible] <= 1e-12)
     grid = np.linspace(0, 1, 20_001)
+    checked = 0
     for i in np.nonzero(feasible)[0][:100]:
-        a = lo[i] + (hi[i] - lo[i]) * grid
-        w, e = qp.clf[0][i], qp.clf[1][i]
-        cost = (a - qp.a_ref[i]) ** 2 + params.p * np.maximum(0, w * a + e) ** 2
-        best = cost.min()
-        mine = (sol.a[i] - qp.a_ref[i]) ** 2 + params.p * sol.delta[i] ** 2
-        assert mine <= best + 1e-9 * max(1.0, best)
-    assert np.all(sol.a >= qp.input_lo) and np.all(sol.a <= qp.input_hi)
-    assert VERIFY_TOL * params.M < 2e-3  # the check of a backend's point, in newtons
+        points = sol.lo[i] + (sol.hi[i] - sol.lo[i]) * grid
+        best = ref.cost(sol.qp, points[None, :], idx=[i]).min()
+        mine = ref.cost(sol.qp, a[i : i + 1], idx=[i])[0]
+        assert mine <= best + 1e-9 * max(1.0, best), (i, mine, best)
+        # and it is the grid's minimiser to within the grid spacing
+        k = np.argmin(ref.cost(sol.qp, points[None, :], idx=[i])[0])
+        assert abs(a[i] - points[k]) <= 2 * (sol.hi[i] - sol.lo[i]) / 20_000 + 1e-12
+        checked += 1
+    assert checked == 100
+    assert np.all(res.u >= -params.cd * params.M * params.g)
+    assert np.all(res.u <= params.ca * params.M * params.g)

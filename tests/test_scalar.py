@@ -1,4 +1,5 @@
-"""The lean scalar path of the analytic filter equals the batched path."""
+"""The analytic filter's paths: scalar floats, small and large batches and every shape agree
+bit for bit, and a large batch equals the independent reference of tests/reference.py."""
 
 from __future__ import annotations
 
@@ -6,10 +7,13 @@ import itertools
 
 import numpy as np
 import pytest
+import reference as ref
 
 from ncbf_gym import ACCParams, SafetyFilter
 
 PARAMS = ACCParams()
+A_TOL = 1e-11
+"""Largest distance of the filter's input from the reference's [m/s^2] (1.65e-8 N)."""
 CONFIGS = list(
     itertools.product(["ncbf", "hocbf", "headway", "none"], ["braking", None], [False, True])
 )
@@ -60,18 +64,29 @@ def test_scalar_path_equals_the_batched_path(barrier, guard, clf):
 
 
 @pytest.mark.parametrize(("barrier", "guard", "clf"), CONFIGS)
-def test_lean_batched_path_equals_the_reference_path(barrier, guard, clf):
-    flt = SafetyFilter(barrier=barrier, guard=guard, clf=clf, params=PARAMS)
-    states = _states(20000, seed=100 + CONFIGS.index((barrier, guard, clf)))
+def test_batched_path_equals_the_reference_solution(barrier, guard, clf):
+    """A large batch against the independent brute-force reference (tests/reference.py):
+    the verdict, the input (optimum or documented fallback), the slack and the values."""
+    cfg = ref.Config(barrier=barrier, guard=guard == "braking", clf=clf, params=PARAMS)
+    states = _states(4000, seed=100 + CONFIGS.index((barrier, guard, clf)))
     v, z, vl, u = (np.ascontiguousarray(c) for c in states.T)
-    lean = flt.certify(v, z, vl, u)
-    ref = flt._certify_reference(v, z, vl, u)
-    for name in (*FIELDS, "u_ref"):
-        got, want = getattr(lean, name), getattr(ref, name)
-        assert got.dtype == want.dtype and got.shape == want.shape, name
-        np.testing.assert_array_equal(got, want, err_msg=name)  # bit for bit
+    res = cfg.filter().certify(v, z, vl, u)
+    sol = ref.solve(cfg, v, z, vl, u)
+    clear = np.abs(sol.margin) > 1e-9  # [m/s^2] elsewhere round-off decides the verdict
+    assert clear.sum() > 0.99 * clear.size
+    np.testing.assert_array_equal(res.feasible[clear], sol.feasible[clear])
+    same = res.feasible == sol.feasible
+    np.testing.assert_allclose(res.u[same], sol.u[same], rtol=0, atol=A_TOL * PARAMS.M)
+    np.testing.assert_allclose(res.slack[same], sol.delta[same], rtol=1e-10, atol=1e-9)
+    np.testing.assert_allclose(res.barrier, sol.qp.barrier_value, rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(res.guard, sol.qp.guard_value, rtol=1e-12, atol=1e-12)
+    np.testing.assert_array_equal(res.fallback, ~res.feasible)
+    np.testing.assert_array_equal(res.u_ref, u)
+    np.testing.assert_array_equal(res.correction, res.u - u)
+    np.testing.assert_array_equal(res.intervened, np.abs(res.u - u) > 1e-2)
+    np.testing.assert_array_equal(res.status, np.where(res.feasible, "optimal", "infeasible"))
     if barrier != "none" or guard is not None:
-        assert not lean.feasible.all() and lean.feasible.any()
+        assert not sol.feasible.all() and sol.feasible.any()
 
 
 def test_filter_pickles_and_keeps_its_lean_path():
@@ -85,20 +100,30 @@ def test_filter_pickles_and_keeps_its_lean_path():
 
 
 @pytest.mark.parametrize(("barrier", "guard", "clf"), CONFIGS)
-def test_small_batches_take_the_scalar_loop_and_equal_the_reference(barrier, guard, clf):
-    flt = SafetyFilter(barrier=barrier, guard=guard, clf=clf, params=PARAMS)
+def test_small_batches_equal_the_large_batch_and_the_reference(barrier, guard, clf):
+    """Batches of 1, 2, 7 and 24 states equal the same states inside one batch of 200,
+    bit for bit (small and large batches may take different paths), and the reference."""
+    cfg = ref.Config(barrier=barrier, guard=guard == "braking", clf=clf, params=PARAMS)
+    flt = cfg.filter()
     states = _states(200, seed=300 + CONFIGS.index((barrier, guard, clf)))
+    whole = flt.certify(*(np.ascontiguousarray(c) for c in states.T))
+    sol = ref.solve(cfg, *states.T)
+    same = whole.feasible == sol.feasible
+    assert same.mean() > 0.99
+    np.testing.assert_allclose(whole.u[same], sol.u[same], rtol=0, atol=A_TOL * PARAMS.M)
     for size in (1, 2, 7, 24):
         for start in range(0, 200 - size, 37):
-            v, z, vl, u = (np.ascontiguousarray(c) for c in states[start : start + size].T)
-            lean = flt.certify(v, z, vl, u)
-            ref = flt._certify_reference(v, z, vl, u)
+            part = slice(start, start + size)
+            v, z, vl, u = (np.ascontiguousarray(c) for c in states[part].T)
+            small = flt.certify(v, z, vl, u)
             for name in (*FIELDS, "u_ref"):
-                got, want = getattr(lean, name), getattr(ref, name)
-                assert got.dtype == want.dtype and got.shape == want.shape, name
+                got, want = getattr(small, name), getattr(whole, name)[part]
+                assert got.dtype == want.dtype and got.shape == (size,), name
                 np.testing.assert_array_equal(got, want, err_msg=name)
     two_d = flt.certify(states[:6, 0].reshape(2, 3), 50.0, 10.0, 0.0)
     assert two_d.u.shape == (2, 3) and two_d.active.shape == (2, 3)
+    flat = flt.certify(states[:6, 0], 50.0, 10.0, 0.0)
+    np.testing.assert_array_equal(two_d.u.ravel(), flat.u)
 
 
 @pytest.mark.parametrize("shape", [(0,), (), (1,), (2, 3), (5, 7)])
@@ -115,9 +140,16 @@ def test_the_lean_array_paths_keep_the_shape_and_the_types(shape):
     res = flt.certify(v, z, vl, u)
     if shape == ():
         assert type(res.u) is float and type(res.active) is str  # 0-d in, floats out
+        one = flt.certify(float(v), float(z), float(vl), float(u))
+        assert all(getattr(res, k) == getattr(one, k) for k in FIELDS)
         return
-    ref = flt._certify_reference(*(np.atleast_1d(a) for a in (v, z, vl, u)))
+    # Element by element the floats of the scalar path, bit for bit.
+    kinds = {"feasible": "b", "intervened": "b", "fallback": "b", "active": "OU", "status": "OU"}
     for name in (*FIELDS, "u_ref"):
-        got, want = getattr(res, name), getattr(ref, name)
-        assert got.shape == shape and got.dtype == want.dtype, name
-        np.testing.assert_array_equal(got, want, err_msg=name)
+        got = getattr(res, name)
+        assert got.shape == shape, name
+        assert got.dtype.kind in kinds.get(name, "f"), (name, got.dtype)
+    for idx in np.ndindex(shape):
+        one = flt.certify(float(v[idx]), float(z[idx]), float(vl[idx]), float(u[idx]))
+        for name in FIELDS:
+            assert getattr(res, name)[idx] == getattr(one, name), (name, idx)
