@@ -2,9 +2,9 @@
 
 import numpy as np
 import pytest
+from reference import resistance  # Fr(v) written out from eq. (26), not the package's
 
 from ncbf_gym import barriers
-from ncbf_gym.dynamics import resistance
 
 torch = pytest.importorskip("torch")
 

@@ -10,17 +10,19 @@ from ncbf_gym.dynamics import drift, input_gain, resistance, step
 
 def test_resistance_and_vector_fields(params):
     v = np.array([0.0, 1.0, 20.0])
-    np.testing.assert_allclose(resistance(v, params), [0.0, 0.1 + 5 + 0.25, 0.1 + 100 + 100])
+    fr = [0.0, 0.1 + 5 + 0.25, 0.1 + 100 + 100]  # r0 sgn(v) + r1 v + r2 v^2 [N], by hand
+    np.testing.assert_allclose(resistance(v, params), fr)
     fv, fz = drift(v, 50.0, 13.89, params)
-    np.testing.assert_allclose(fv, -resistance(v, params) / params.M)
+    np.testing.assert_allclose(fv, -np.array(fr) / 1650.0)
     np.testing.assert_allclose(fz, 13.89 - v)
-    assert input_gain(params) == (1 / params.M, 0.0)
+    assert input_gain(params) == (1 / 1650.0, 0.0)
 
 
 def _reference(v0, z0, v_lead, u, params, dt):
     def rhs(_t, y):
-        v = y[0]
-        return [(u - resistance(v, params)) / params.M, v_lead - v]
+        v = y[0]  # Fr(v) of eq. (26), written out
+        fr = params.r0 * np.sign(v) + params.r1 * v + params.r2 * v * v
+        return [(u - fr) / params.M, v_lead - v]
 
     sol = solve_ivp(rhs, (0.0, dt), [v0, z0], method="DOP853", rtol=1e-13, atol=1e-13)
     return sol.y[0, -1], sol.y[1, -1]
@@ -38,6 +40,57 @@ def test_rk4_error_against_dop853_is_below_1e9(params):
     assert np.max(np.abs(v1 - ref[:, 0])) < 1e-10  # [m/s]
     assert np.max(np.abs(z1 - ref[:, 1])) < 1e-9  # [m]
     np.testing.assert_allclose(z1, z + vl * params.dt - dist)
+
+
+def _reference_halt(v0, z0, v_lead, u, params, dt):
+    """DOP853 up to the exact time the ego stops (an event at v = 0), then at rest."""
+
+    def rhs(_t, y):
+        v = y[0]
+        fr = params.r0 * np.sign(v) + params.r1 * v + params.r2 * v * v
+        return [(u - fr) / params.M, v_lead - v]
+
+    def stops(_t, y):
+        return y[0]
+
+    stops.terminal, stops.direction = True, -1
+    sol = solve_ivp(rhs, (0.0, dt), [v0, z0], method="DOP853", rtol=1e-13, atol=1e-13, events=stops)
+    assert sol.status == 1, "the reference did not stop within the period"
+    t_stop, z_stop = sol.t_events[0][0], sol.y_events[0][0][1]
+    return z_stop + v_lead * (dt - t_stop)
+
+
+def _halting_steps(params, n=200):
+    """Steps that brake to a halt inside the period: v0 in [0.001, 0.37] m/s at 95-100 %
+    of maximum braking (a stop within 0.1 s); the gap of step() and of the reference."""
+    rng = np.random.default_rng(3)
+    v = rng.uniform(0.001, 0.37, n)
+    u = rng.uniform(params.u_min, 0.95 * params.u_min, n)
+    vl = rng.uniform(0.0, 5.0, n)
+    v1, z1, _ = step(v, 50.0, vl, u, params)
+    states = zip(v, [50.0] * n, vl, u, strict=True)
+    ref = np.array([_reference_halt(*s, params, params.dt) for s in states])
+    return v1, z1, ref
+
+
+def test_braking_to_a_halt_against_dop853_with_a_stop_event(params):
+    """The stop inside a substep (at the time the substep's own deceleration gives) is an
+    approximation of the exact stop: within 1e-8 m of it (measured: 1.9e-9 m)."""
+    v1, z1, ref = _halting_steps(params)
+    assert np.all(v1 == 0.0)  # at rest, never reversing
+    assert np.max(np.abs(z1 - ref)) < 1e-8  # [m]
+
+
+@pytest.mark.xfail(
+    strict=True,
+    reason="README and dynamics docstring: RK4 error below 1e-9 m per 0.1 s step against "
+    "a tight adaptive integrator; on steps that brake to a halt inside the period the "
+    "stop-time rule is off by up to 1.9e-9 m (DOP853 with a stop event; 39 of these 200 "
+    "states above 1e-9 m)",
+)
+def test_halting_steps_meet_the_documented_1e9_m(params):
+    _, z1, ref = _halting_steps(params)
+    assert np.max(np.abs(z1 - ref)) < 1e-9  # [m]
 
 
 def test_braking_to_a_halt_stops_at_zero_and_stays(params):
