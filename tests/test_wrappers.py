@@ -23,11 +23,9 @@ PARAMS = ACCParams()
 HORIZON = 300  # [steps] the paper's 30 s
 STRING_KEYS = {"safety/active", "safety/solver_status"}
 ACTIVE = {"barrier", "guard", "input", "speed", "clf", "none"}
-IN_CAPABILITY = tuple(
-    name
-    for name in LEAD_PROFILES
-    if make_lead(name, PARAMS).max_decel <= PARAMS.cd * PARAMS.g  # [m/s^2]
-)
+IN_CAPABILITY = ("constant", "brake", "stop_and_go", "sine", "random")
+"""The lead profiles that brake within the ego's capability, as the README lists them
+(``emergency_brake`` brakes at 2 cd g); measured in ``test_in_capability_profiles``."""
 POLICIES = ("random", "full_throttle")
 
 
@@ -87,14 +85,38 @@ def test_guarded_filter_is_safe_200_episodes(profile, policy):
     _assert_safe(profile, policy, episodes=200)
 
 
+def _hardest_braking(name: str, seeds: int = 3, t_end: float = 120.0, h: float = 1e-2) -> float:
+    """The hardest braking of a lead profile measured from its speeds [m/s^2]: the largest
+    drop of ``v_lead`` over steps of ``h`` seconds, divided by ``h``, over ``t_end`` seconds
+    and several seeds (exact on pieces of constant acceleration, to O(h^2) on the sine)."""
+    worst = 0.0
+    for seed in range(seeds):
+        lead = make_lead(name, PARAMS)
+        lead.reset(np.random.default_rng(seed))
+        v = np.array([lead.speed(k * h) for k in range(round(t_end / h) + 1)])
+        worst = max(worst, float(-np.diff(v).min()) / h)
+    return worst
+
+
 def test_in_capability_profiles():
-    assert set(IN_CAPABILITY) == {"constant", "brake", "stop_and_go", "sine", "random"}
-    assert "emergency_brake" not in IN_CAPABILITY
+    """The README's split of the lead profiles, measured: within capability, the lead never
+    brakes harder than the ego's maximum braking cd g = 3.924 m/s^2; the others do."""
+    capability = PARAMS.cd * PARAMS.g  # [m/s^2]
+    measured = {name: _hardest_braking(name) for name in LEAD_PROFILES}
+    within = {name for name, decel in measured.items() if decel <= capability + 1e-9}
+    assert within == set(IN_CAPABILITY), measured
+    assert set(LEAD_PROFILES) - within == {"emergency_brake"}, measured
+    # The README's figures of each profile's braking [m/s^2].
+    expected = {"brake": 3.53, "emergency_brake": 7.85, "stop_and_go": 1.96, "sine": 1.31}
+    for name, decel in expected.items():
+        assert measured[name] == pytest.approx(decel, abs=0.01), name
+    assert measured["constant"] == 0.0
+    assert 0.5 * capability < measured["random"] <= 0.75 * capability + 1e-9  # U[-0.75 cd g, ...]
 
 
 @pytest.mark.parametrize("profile", ["stop_and_go", "constant"])
 def test_paper_ncbf_without_guard_reports_its_collisions(profile):
-    """guard=None is the paper's NCBF alone: not safe against full throttle (DESIGN.md §2).
+    """guard=None is the paper's NCBF alone: not safe against a full-throttle policy.
 
     ``_run`` checks every episode's reported totals against the env's own collisions and
     costs; here the collisions are also expected to happen.
