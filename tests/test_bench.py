@@ -4,11 +4,12 @@ from __future__ import annotations
 
 import json
 import math
+import statistics
 
 import pytest
 
 from ncbf_gym import ConfigError
-from ncbf_gym.bench import GOALS, BenchConfig, paired_ratio, run_bench, write_bench
+from ncbf_gym.bench import GOALS, BenchConfig, run_bench, write_bench
 from ncbf_gym.cli import main
 
 TINY = BenchConfig(
@@ -27,52 +28,74 @@ def result():
     return run_bench(TINY, backends=["proxsuite", "daqp", "proxqp"])
 
 
-def test_every_figure_is_a_median_within_its_range(result):
+README_GOALS = {
+    "scalar_filter_overhead": ("<=", 1.3),
+    "analytic_vs_proxqp": (">=", 10.0),
+    "analytic_rel_error_vs_daqp": ("<=", 1e-9),
+    "vector_vs_sync": (">=", 100.0),
+    "vector_filter_overhead": ("<=", 1.5),
+    "ppo_filter_ratio": (">=", 0.95),
+}
+"""The goals and bounds of the README's *Speed* table."""
+
+
+def _paired(num: dict, den: dict) -> float:
+    """The README's goal ratio: the median over the turns of num/den of the two samples
+    taken in the same turn (stdlib median, not the package's)."""
+    pairs = zip(num["samples_s"], den["samples_s"], strict=True)
+    return statistics.median(a / b for a, b in pairs)
+
+
+def test_every_figure_summarises_its_samples(result):
     assert set(result["backends"]) == {"analytic", "proxsuite", "daqp", "proxqp"}
-    for b in result["backends"].values():
+    for name, b in result["backends"].items():
         for key in ("certify_s", "solver_s"):
             fig = b[key]
-            assert 0.0 < fig["min"] <= fig["median"] <= fig["max"] < 1.0
-    assert result["backends"]["analytic"]["max_abs_error_N"] == 0.0  # it is the reference
+            assert 0.0 < fig["min"] and fig["max"] < 1.0, (name, key, fig)  # [s] per call
+        assert b["states"] == TINY.states and 0 <= b["failures"] <= b["states"]
+    # daqp's inputs against the analytic filter's, on the bench's states
     assert result["backends"]["daqp"]["max_abs_error_N"] < 1e-3
+    assert result["backends"]["daqp"]["failures"] == 0
     expected = {"scalar", "sync", "sync+filter", "vector[1]", "vector+filter[64]"}
     assert expected <= set(result["envs"])
     assert "scalar+filter[proxsuite]" in result["envs"]
-    for e in result["envs"].values():
-        rate = e["env_steps_per_s"]
-        assert 0.0 < rate["min"] <= rate["median"] <= rate["max"]
-        assert rate["median"] == pytest.approx(1.0 / e["step_s"]["median"])
+    for name, e in result["envs"].items():
+        samples = e["samples_s"]
+        assert len(samples) == TINY.repeats and all(0.0 < x < 1.0 for x in samples), name
+        step, rate = e["step_s"], e["env_steps_per_s"]
+        assert step["median"] == pytest.approx(statistics.median(samples)), name
+        assert (step["min"], step["max"]) == (min(samples), max(samples)), name
+        # env-steps/s is the inverse of seconds per env-step (the slowest sample: min rate)
+        assert rate["median"] == pytest.approx(1.0 / statistics.median(samples)), name
+        assert rate["min"] == pytest.approx(1.0 / max(samples)), name
+        assert rate["max"] == pytest.approx(1.0 / min(samples)), name
     assert set(result["ppo"]) >= {"ppo", "ppo+filter", "ppo[vector]", "ppo[vector]+filter"}
 
 
 def test_ratios_are_computed_from_this_run(result):
-    envs = result["envs"]
+    envs, ppo, backends = result["envs"], result["ppo"], result["backends"]
     r = result["ratios"]
     assert set(GOALS) <= set(r)
-    # The paired ratios: the median of the per-turn ratios of the samples.
-    filtered, plain = envs["scalar+filter[analytic]"]["samples_s"], envs["scalar"]["samples_s"]
-    assert len(filtered) == len(plain) == TINY.repeats
-    want = sorted(a / b for a, b in zip(filtered, plain, strict=True))
-    assert r["scalar_filter_overhead"] == pytest.approx(sum(want) / 2)  # median of 2
-    assert r["vector_filter_overhead"] == pytest.approx(
-        paired_ratio(envs["vector+filter[64]"], envs["vector[64]"])
-    )
-    assert r["ppo_filter_ratio"] == pytest.approx(
-        paired_ratio(result["ppo"]["ppo[vector]"], result["ppo"]["ppo[vector]+filter"])
-    )
-    assert r["vector_vs_sync"] == pytest.approx(
-        paired_ratio(envs["sync+filter"], envs["vector+filter[64]"])
-    )
-    assert r["scalar_solver_overhead"] == pytest.approx(
-        paired_ratio(envs["scalar+solver"], envs["scalar"])
-    )
-    for e in envs.values():
-        assert e["step_s"]["min"] == min(e["samples_s"]) and e["step_s"]["max"] == max(
-            e["samples_s"]
-        )
+    # Each goal's ratio from its definition in the README, on this run's samples.
+    expected = {
+        "scalar_filter_overhead": _paired(envs["scalar+filter[analytic]"], envs["scalar"]),
+        "scalar_solver_overhead": _paired(envs["scalar+solver"], envs["scalar"]),
+        "vector_filter_overhead": _paired(envs["vector+filter[64]"], envs["vector[64]"]),
+        "vector_vs_sync": _paired(envs["sync+filter"], envs["vector+filter[64]"]),
+        # env-steps/s with the filter / without = seconds without / seconds with
+        "ppo_filter_ratio": _paired(ppo["ppo[vector]"], ppo["ppo[vector]+filter"]),
+        "analytic_vs_proxqp": backends["proxqp"]["solver_s"]["median"]
+        / backends["analytic"]["solver_s"]["median"],
+        "analytic_rel_error_vs_daqp": backends["daqp"]["max_rel_error"],
+    }
+    for name, value in expected.items():
+        assert r[name] == pytest.approx(value, rel=1e-12), name
+    assert set(result["goals"]) == set(README_GOALS)
     for name, goal in result["goals"].items():
-        assert goal["verdict"] in {"met", "missed"}, name
-        assert math.isfinite(r[name])
+        op, bound = README_GOALS[name]
+        met = r[name] <= bound if op == "<=" else r[name] >= bound
+        assert goal["verdict"] == ("met" if met else "missed"), name
+        assert (goal["op"], goal["bound"]) == (op, bound) and math.isfinite(r[name])
 
 
 def test_report_files(result, tmp_path):
