@@ -1,10 +1,13 @@
 """SafetyFilter: results, fault handling of numeric backends, bad input, and safety counts."""
 
+import math
+
 import numpy as np
 import pytest
 from helpers import random_states
 
 from ncbf_gym import ConfigError, InputError, NCBFError, SafetyFilter, SolverError
+from ncbf_gym.dynamics import step
 from ncbf_gym.filter import INTERVENTION_TOL
 from ncbf_gym.qp import QPBackend
 from ncbf_gym.reproduce import filter_check
@@ -154,10 +157,41 @@ def test_bad_input_raises_a_clear_error(args, match):
 
 
 # ---------------------------------------------------------------------- safety counts
+def _collision_fraction(params, guard, n_starts: int = 3001):
+    """The episode of ``filter_check`` (30 s of full throttle through the NCBF filter behind
+    a lead at constant vf, z(0) = z0) from a fine grid of v(0) in [0, 30] m/s, written out
+    with the public API: the fractions of starts that collide (z <= 0) and that go below
+    a0, and the starts that collide."""
+    flt = SafetyFilter("ncbf", guard=guard, params=params)
+    v0 = np.linspace(0.0, 30.0, n_starts)
+    v, z = v0.copy(), np.full(n_starts, params.z0)
+    lead, throttle = np.full(n_starts, params.vf), np.full(n_starts, params.u_max)
+    collided = np.zeros(n_starts, dtype=bool)
+    below = np.zeros(n_starts, dtype=bool)
+    for _ in range(300):  # 30 s of 0.1 s steps
+        u = flt.certify(v, z, lead, throttle).u
+        v, z, _ = step(v, z, params.vf, u, params)
+        collided |= z <= 0.0
+        below |= z < params.a0
+    return collided.mean(), below.mean(), v0[collided]
+
+
 def test_paper_ncbf_alone_is_not_a_safe_filter_but_the_braking_guard_is(params):
-    """DESIGN.md section 2: an independent implementation found 64 of 400 collisions."""
+    """Full throttle through the paper's NCBF alone collides from a set of starting
+    speeds: on a fine grid of v(0) (3,001 starts in [0, 30] m/s) from 16.4 % of them,
+    v(0) <= 1.26 m/s and v(0) >= 26.36 m/s. ``filter_check``'s 400 starts drawn uniformly
+    are then Binomial(400, p) collisions: its count (76 with seed 0, as the README
+    reports) and the 64 of 400 that an independent implementation found with its own
+    draws must both lie within 4 standard deviations (4 x 7.4) of 400 p = 65.6. With the
+    braking guard: no collision, no step below a0, no infeasible QP, from any start."""
+    p, below, starts = _collision_fraction(params, guard=None)
+    assert 0.15 < p < 0.18 and below == p  # every start that goes below a0 collides
+    assert starts.min() == 0.0 and starts.max() == 30.0  # both ends of the speed range
+    mean, sigma = 400 * p, math.sqrt(400 * p * (1.0 - p))
     check = filter_check(params, episodes=400, seed=0)
     paper, guarded = check["guard=None"], check["guard=braking"]
-    assert paper["collisions"] > 20 and paper["violations"] >= paper["collisions"]
-    assert paper["infeasible_steps"] > 0
+    assert abs(paper["collisions"] - mean) <= 4 * sigma, (paper["collisions"], mean, sigma)
+    assert abs(64 - mean) <= 4 * sigma  # the independent implementation's count
+    assert paper["violations"] == paper["collisions"] and paper["infeasible_steps"] > 0
     assert (guarded["collisions"], guarded["violations"], guarded["infeasible_steps"]) == (0, 0, 0)
+    assert _collision_fraction(params, guard="braking")[:2] == (0.0, 0.0)
