@@ -188,7 +188,7 @@ def test_every_builtin_profile_pickles_inside_the_env():
 # ---------------------------------------------------------------------- the paper's numbers
 @pytest.mark.parametrize("v0", [10.0, 14.0, 18.0, 22.0, 26.0, 30.0])
 def test_reproduces_the_core_paper_trajectory(v0):
-    """The paper's controller through the env = the core loop, bit for bit (DESIGN.md §2)."""
+    """The paper's controller through the env = the core loop (certify + dynamics.step)."""
     f = SafetyFilter.paper("ncbf")
     env = ACCEnv(v0=v0, z0=100.0, lead="constant")
     env.reset(seed=0)
@@ -210,7 +210,8 @@ def test_reproduces_the_core_paper_trajectory(v0):
     assert ve == pytest.approx(v, abs=1e-12, rel=0)
     assert ze == pytest.approx(z, abs=1e-12, rel=0)
     assert vle == PARAMS.vf
-    # DESIGN.md §2 reference: v = 13.91-13.93 m/s, gap 11.75-11.84 m after 30 s, Theta > 0.
+    # An independent implementation (exact QP, RK4 with 10 substeps) ends at v = 13.91-13.93
+    # m/s and a gap of 11.75-11.84 m after 30 s with Theta > 0 (the README's table).
     assert 13.91 - 5e-3 <= ve <= 13.93 + 5e-3
     assert 11.75 - 5e-3 <= ze <= 11.84 + 5e-3
     assert 0.0 < theta_min

@@ -12,11 +12,12 @@ import json
 
 import numpy as np
 import pytest
+import qpsolvers
 
 from ncbf_gym import ACCEnv, ACCParams, SafetyFilter, SolverError
 from ncbf_gym.cli import main
 from ncbf_gym.envs.vector import ACCVectorEnv
-from ncbf_gym.qp import OPTIMALITY_TOL, QPBackend, make_backend
+from ncbf_gym.qp import OPTIMALITY_TOL, QPBackend
 from ncbf_gym.solver_table import newton_matrices, solver_table, solver_table_markdown
 from ncbf_gym.wrappers import SafetyFilterWrapper, VectorSafetyFilterWrapper
 
@@ -42,11 +43,11 @@ class FakeBackend(QPBackend):
         self.every = every
         self.calls = 0
         self.faulty = 0
-        self._exact = make_backend("daqp")
 
     def solve(self, P, q, G, h):
         self.calls += 1
-        x, status = self._exact.solve(P, q, G, h)
+        x = qpsolvers.solve_qp(P, q, G, h, solver="daqp")  # an exact answer to corrupt
+        status = "solved" if x is not None else "infeasible"
         if self.calls % self.every:
             return x, status
         self.faulty += 1
@@ -187,13 +188,13 @@ def test_slack_covers_the_clf_row_after_the_input_clip():
 
 # ---------------------------------------------------------------------- the solver table
 def test_newton_matrices_are_the_same_problem():
-    from ncbf_gym import barriers
-    from ncbf_gym.qp import assemble
+    """The solver table's problem in newtons against the scaled QP written out in
+    tests/reference.py (NCBF + CLF): the same cost and the same feasible set."""
+    import reference as ref
 
-    v, z, vl, u = (np.array([x]) for x in (20.0, 40.0, 10.0, 3000.0))
-    rows = [("barrier", barriers.ncbf(v, z, vl, P), P.K)]
-    qp = assemble(v, u, rows, barriers.clf(v, P), P)
-    Ps, qs, Gs, hs = qp.matrices(0)
+    cfg = ref.Config(barrier="ncbf", guard=False, clf=True, params=P)
+    sol = ref.solve(cfg, 20.0, 40.0, 10.0, 3000.0)
+    Ps, qs, Gs, hs = ref.matrices(sol, 0)
     Pn, qn, Gn, hn = newton_matrices(Ps, qs, Gs, hs, P.M)
     np.testing.assert_allclose(np.diag(Pn), [2.0 / P.M**2, 2.0 * P.p])
     rng = np.random.default_rng(0)

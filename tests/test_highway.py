@@ -160,7 +160,8 @@ def test_paper_controller_gives_the_acc_v0_trajectory(v0):
     assert dz <= 0.1 and dv <= 0.05
     # Same model, same integration, same float operations: in fact identical.
     assert dz <= 1e-9 and dv <= 1e-9
-    # DESIGN.md section 2 reference: v = 13.91-13.93 m/s, gap 11.75-11.84 m after 30 s.
+    # An independent implementation's numbers (the README's table): v = 13.91-13.93 m/s,
+    # gap 11.75-11.84 m after 30 s.
     assert 13.91 - 5e-3 <= hw[-1, 0] <= 13.93 + 5e-3
     assert 11.75 - 5e-3 <= hw[-1, 1] <= 11.84 + 5e-3
 

@@ -62,7 +62,7 @@ def test_needs_a_vector_env_that_resets_single_envs():
         SB3VecEnv(gym.make_vec(ACC_ID, num_envs=2, vectorization_mode="sync"))
 
 
-def test_public_names_of_design_section_4():
+def test_public_names_are_exported():
     import ncbf_gym
 
     for name in (
