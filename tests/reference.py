@@ -409,6 +409,17 @@ def solve(cfg: Config, v, z, vl, u_ref) -> Solution:
     )
 
 
+def feasibility_margin(cfg: Config, v, z, vl, speed: bool = True) -> np.ndarray:
+    """The largest normalised margin of the rows over the input limits [m/s^2]: ``>= 0``
+    where some input satisfies the input limits, the safety rows of ``cfg`` and (with
+    ``speed``) the speed rows; ``-inf`` where a constant safety row fails."""
+    qp = build(cfg, v, z, vl, 0.0)
+    idx = np.arange(qp.a_ref.size)
+    groups = ("input", "speed") if speed else ("input",)
+    m, _, _ = _interval(qp, groups, None, idx, qp.input_lo, qp.input_hi)
+    return np.where(_constant_rows_ok(qp), m, -np.inf)
+
+
 def _nearest_to_safety_rows(qp: QP, idx) -> np.ndarray:
     """Step 2 of the fallback: the input within the input limits nearest to the set the
     safety rows (with ``a`` in them) ask for; where they contradict each other, nearest

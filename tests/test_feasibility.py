@@ -1,11 +1,12 @@
-"""Theorem 2 / Y(zeta) of the paper against the exact interval test of the QP."""
+"""Theorem 2 / Y(zeta) of the paper and the exact feasibility verdicts, against the NCBF's
+Lie triple by torch autograd and the brute-force verdicts of tests/reference.py."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
+import reference as ref
 
-from ncbf_gym import barriers
 from ncbf_gym.errors import ConfigError, InputError
 from ncbf_gym.feasibility import (
     exact_verdict,
@@ -34,13 +35,26 @@ def random_states(n: int, seed: int, theta_positive: bool = True):
     return v, z, v_lead
 
 
+def _ncbf_lie(v, z, v_lead):
+    """``(Theta, Lf Theta, Lg Theta)`` by torch autograd of eq. (7)."""
+    return ref.lie(ref.ncbf_value, v, z, v_lead, P)
+
+
+def _reference_verdict(v, z, v_lead, speed=False, guard=False):
+    """The brute-force verdict and margin [m/s^2] of the NCBF row + input limits (+ the
+    speed rows, + the braking guard)."""
+    cfg = ref.Config(barrier="ncbf", guard=guard, params=P)
+    margin = ref.feasibility_margin(cfg, v, z, v_lead, speed=speed)
+    return margin >= 0.0, margin
+
+
 def test_theorem2_is_the_ncbf_row_at_maximum_braking():
     v, z, v_lead = random_states(20_000, seed=1, theta_positive=False)
     res = theorem2(v, z, v_lead, P)
-    lie = barriers.ncbf(v, z, v_lead, P)
-    expected = lie.Lf + lie.Lg * P.u_min + P.K * lie.h
+    h, lf, lg = _ncbf_lie(v, z, v_lead)
+    expected = lf + lg * P.u_min + P.K * h
     np.testing.assert_allclose(res.margin, expected, rtol=1e-9, atol=1e-12)
-    np.testing.assert_allclose(res.rhs, P.K * lie.h, rtol=1e-12, atol=0)
+    np.testing.assert_allclose(res.rhs, P.K * h, rtol=1e-12, atol=0)
 
 
 def test_theorem2_agrees_with_exact_interval_on_random_states_theta_positive():
@@ -48,6 +62,10 @@ def test_theorem2_agrees_with_exact_interval_on_random_states_theta_positive():
     assert np.all(z > P.a0)
     res = theorem2(v, z, v_lead, P)
     exact = exact_verdict(v, z, v_lead, P)
+    verdict, margin = _reference_verdict(v, z, v_lead)
+    clear = np.abs(margin) > 1e-9  # [m/s^2]
+    assert clear.mean() > 0.999
+    np.testing.assert_array_equal(exact[clear], verdict[clear])  # the exact test is exact
     assert res.defined.all() and res.exact.all()
     disagree = res.holds != exact
     # Equal by algebra; a disagreement may only sit on the boundary, within round-off.
@@ -102,7 +120,7 @@ def test_y_function_is_theorem2_divided_by_theta_where_positive():
     v, z, v_lead = random_states(20_000, seed=3)
     t2 = theorem2(v, z, v_lead, P)
     y = y_function(v, z, v_lead, P)
-    big = barriers.ncbf(v, z, v_lead, P).h
+    big = _ncbf_lie(v, z, v_lead)[0]
     assert np.array_equal(y.defined, big != 0)
     assert np.all(np.isfinite(y.y[y.defined]))
     np.testing.assert_allclose(big * (big + 1.0) * y.y, t2.lhs, rtol=1e-9, atol=1e-12)
@@ -110,6 +128,28 @@ def test_y_function_is_theorem2_divided_by_theta_where_positive():
     assert np.array_equal(y.applies, big > 0)
     assert np.array_equal(y.holds[y.applies], t2.holds[y.applies])
     assert not y.holds[~y.applies].any()
+
+
+def test_map_verdicts_against_the_reference(fmap):
+    """5,000 points of the grid: the three exact verdicts of the map against brute force,
+    and Theta and the guard's value against their formulas."""
+    rng = np.random.default_rng(0)
+    iz = rng.integers(0, len(fmap.z), 5_000)
+    iv = rng.integers(0, len(fmap.v), 5_000)
+    v, z = fmap.v[iv], fmap.z[iz]
+    for name, kw in [
+        ("exact_input", {}),
+        ("paper_qp", {"speed": True}),
+        ("guarded_qp", {"speed": True, "guard": True}),
+    ]:
+        verdict, margin = _reference_verdict(v, z, fmap.v_lead, **kw)
+        clear = np.abs(margin) > 1e-9
+        got = getattr(fmap, name)[iz, iv]
+        np.testing.assert_array_equal(got[clear], verdict[clear], err_msg=name)
+        assert verdict.any() and not verdict.all(), name
+    np.testing.assert_allclose(fmap.Theta[iz, iv], _ncbf_lie(v, z, fmap.v_lead)[0], rtol=1e-12)
+    guard = ref.lie(ref.guard_value, v, z, fmap.v_lead, P)[0]
+    np.testing.assert_allclose(fmap.guard_h[iz, iv], guard, rtol=1e-12, atol=1e-12)
 
 
 def test_map_verdict_relations(fmap):
