@@ -71,9 +71,17 @@ def test_constant_agents():
 
 
 def test_idm_defaults_are_highway_env_constants():
-    agent = IDMAgent(PARAMS)
+    behavior = pytest.importorskip("highway_env.vehicle.behavior")
+    idm, agent = behavior.IDMVehicle, IDMAgent(PARAMS)
     assert (agent.comfort_acc_max, agent.comfort_acc_min) == (3.0, -5.0)
     assert (agent.time_wanted, agent.delta, agent.distance_wanted) == (1.5, 4.0, 10.0)
+    # the same numbers as highway-env's own IDMVehicle
+    assert (agent.comfort_acc_max, agent.comfort_acc_min) == (
+        idm.COMFORT_ACC_MAX,
+        idm.COMFORT_ACC_MIN,
+    )
+    assert (agent.time_wanted, agent.delta) == (idm.TIME_WANTED, idm.DELTA)
+    assert agent.distance_wanted == idm.DISTANCE_WANTED
     assert agent.target_speed == PARAMS.vT
 
 

@@ -16,6 +16,14 @@ from ncbf_gym.soak import LEAD_KINDS, POLICIES, random_lead, run_soak, soak_mark
 P = ACCParams()
 
 
+def _hardest_braking(lead, t_end: float = 30.0, h: float = 0.01) -> float:
+    """The hardest braking of a lead over ``t_end`` seconds, measured from its speeds: the
+    largest drop of ``v_lead`` over ``h`` seconds divided by ``h`` [m/s^2]."""
+    lead.reset(np.random.default_rng(1))
+    v = np.array([lead.speed(k * h) for k in range(round(t_end / h) + 1)])
+    return float(-np.diff(v).min()) / h
+
+
 def test_random_leads_respect_the_capability():
     rng = np.random.default_rng(0)
     brake = P.cd * P.g  # [m/s^2]
@@ -25,6 +33,16 @@ def test_random_leads_respect_the_capability():
     assert {type(lead).__name__ for lead in within} >= {"RandomLead", "BrakeLead", "SineLead"}
     assert all(lead.max_decel > brake for lead in beyond)
     assert all(0.0 <= lead.speed(0.0) <= P.vmax for lead in within + beyond)
+    # What the leads do, measured over a 30 s episode (the first 60 of each kind): within
+    # capability none brakes harder than cd g; beyond it most do (52 of 60 here, the rest
+    # of the random ones do not happen to draw a hard segment in 30 s), and no lead
+    # brakes harder than its max_decel says.
+    hard_within = [_hardest_braking(lead) for lead in within[:60]]
+    hard_beyond = [_hardest_braking(lead) for lead in beyond[:60]]
+    assert max(hard_within) <= brake + 1e-9, max(hard_within)
+    assert sum(d > brake for d in hard_beyond) >= 45
+    for lead, d in zip(within[:60] + beyond[:60], hard_within + hard_beyond, strict=True):
+        assert d <= lead.max_decel + 1e-6, (lead, d)
 
 
 @pytest.fixture(scope="module")

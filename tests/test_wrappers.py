@@ -137,7 +137,7 @@ def test_paper_ncbf_without_guard_reports_honestly_200_episodes(profile, policy)
 
 
 # ---------------------------------------------------------------------- info keys
-def _check_step_info(info: dict, a: float, wrapper: SafetyFilterWrapper) -> None:
+def _check_step_info(info: dict, a: float) -> None:
     for key in STEP_KEYS + EPISODE_KEYS:
         assert key in info, key
         value = info[key]
@@ -146,7 +146,8 @@ def _check_step_info(info: dict, a: float, wrapper: SafetyFilterWrapper) -> None
         else:
             assert isinstance(value, (bool, int, float)) and math.isfinite(value), (key, value)
     u_nom, u_safe = info["safety/u_nominal"], info["safety/u_safe"]
-    assert u_nom == wrapper.action_to_force(a)
+    # [-1, 1] onto [-cd M g, ca M g], linearly (the paper's symmetric limits: a ca M g)
+    assert u_nom == pytest.approx(a * PARAMS.ca * PARAMS.M * PARAMS.g, rel=1e-12, abs=1e-9)
     assert info["safety/intervened"] == (abs(u_safe - u_nom) > INTERVENTION_TOL)
     assert info["safety/correction"] == u_safe - u_nom
     assert PARAMS.u_min <= u_safe <= PARAMS.u_max
@@ -175,7 +176,7 @@ def test_info_keys_present_numeric_and_consistent(lead):
             a = float(rng.uniform(-1.0, 1.0)) if ep != 1 else 1.0
             _, _, terminated, _truncated, info = env.step(np.array([a], dtype=np.float32))
             a = float(np.float32(a))
-            _check_step_info(info, a, env)
+            _check_step_info(info, a)
             n += 1
             interventions += info["safety/intervened"]
             infeasible += not info["safety/feasible"]
