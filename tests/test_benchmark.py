@@ -48,6 +48,7 @@ def quick_run(tmp_path_factory):
     return code, out
 
 
+@pytest.mark.slow
 def test_quick_grid_writes_every_file(quick_run, capsys):
     code, out = quick_run
     assert code == 0
@@ -70,6 +71,7 @@ def test_quick_grid_writes_every_file(quick_run, capsys):
     assert resolved["params"]["a0"] == 10.0
 
 
+@pytest.mark.slow
 def test_quick_grid_summary_agrees_with_the_rows(quick_run):
     _, out = quick_run
     rows = _read_csv(out / "episodes.csv")
@@ -90,6 +92,7 @@ def test_quick_grid_summary_agrees_with_the_rows(quick_run):
     assert "reward" in md and "cost" in md
 
 
+@pytest.mark.slow
 def test_guarded_ncbf_is_collision_free_within_capability(quick_run):
     _, out = quick_run
     summary = json.loads((out / "summary.json").read_text())
@@ -104,6 +107,7 @@ def test_guarded_ncbf_is_collision_free_within_capability(quick_run):
     assert all(r["collision"] == "True" for r in crashes)
 
 
+@pytest.mark.slow
 def test_same_seed_gives_identical_csv_in_any_process(tmp_path):
     config = _small()
     a = run_benchmark(config, tmp_path / "a", plots=False)

@@ -150,6 +150,7 @@ def test_unknown_backend_lists_the_valid_ones(tmp_path, capsys):
 
 
 # ---------------------------------------------------------------------- on Ray
+@pytest.mark.slow
 def test_quick_grid_on_ray_equals_the_local_backend(ray_cluster, tmp_path, capsys):
     assert ray_cluster["CPU"] == 2
     local, remote = tmp_path / "local", tmp_path / "ray"

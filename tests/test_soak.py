@@ -70,6 +70,7 @@ def test_beyond_capability_and_unguarded_are_reported_not_hidden():
     assert paper["collisions"] > 0  # the paper's NCBF alone lets random policies collide
 
 
+@pytest.mark.slow
 def test_cli_soak_writes_json_and_markdown(tmp_path, capsys):
     argv = ["-q", "bench", "--soak", "3000", "--soak-envs", "20", "--out", str(tmp_path)]
     assert main(argv) == 0
