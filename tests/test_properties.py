@@ -25,6 +25,7 @@ Properties, for every certified input:
 from __future__ import annotations
 
 import itertools
+import warnings
 
 import numpy as np
 import pytest
@@ -238,14 +239,42 @@ def test_every_combination_on_extreme_states_numeric(filters, barrier, guard, cl
     _extremes(filters, barrier, guard, clf, solver)
 
 
+SUBNORMAL = (2.2250738585e-313, -50.0, 0.0, -6474.6)
+"""A speed below 1e-307 m/s closing on a stopped lead (found by hypothesis): the guard
+row's coefficient -v / (cd g) is subnormal and ``-b / c`` overflows to inf."""
+
+
+@pytest.mark.xfail(
+    strict=True,
+    reason="certify warns 'RuntimeWarning: overflow encountered in divide' (an error under "
+    "the project's filterwarnings) where a speed below ~1e-307 m/s closes on the lead with "
+    "guard='braking', e.g. (v, z, v_lead, u_ref) = (2.2250738585e-313, -50, 0, -6474.6): "
+    "ncbf_gym/scalar.py _narrow (the batched path, more than 24 states) and "
+    "ncbf_gym/qp.py ScaledQP.interval (every numeric backend) divide without "
+    "errstate(over='ignore'); the result equals the float path's",
+)
+@pytest.mark.parametrize(("solver", "n"), [("analytic", 25), ("daqp", 1)])
+def test_a_subnormal_speed_gives_no_warning(solver, n):
+    flt = _config("ncbf", "braking", False).filter(solver)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", RuntimeWarning)
+        res = flt.certify(*(np.full(n, x) for x in SUBNORMAL))
+    assert np.all(res.u == flt.certify(*SUBNORMAL).u)
+
+
 @settings(max_examples=300, deadline=None, derandomize=True)
 @given(config=st.sampled_from(CONFIGS), rows=batches, pad=st.integers(0, 40))
 def test_batched_and_scalar_filters_agree_bit_for_bit(filters, config, rows, pad):
     """The states certified one by one as floats, and as one batch padded with ``pad``
-    further states (so that small and large batches are both covered)."""
+    further states (so that small and large batches are both covered). The overflow
+    warning of a subnormal speed is the finding of test_a_subnormal_speed_gives_no_warning;
+    here only the numbers are compared."""
     flt = filters(*config, "analytic")
     extra = [(20.0 + k, 30.0 + 3 * k, 13.89, 1000.0 * k) for k in range(pad)]
-    batch = flt.certify(*(np.array(c, dtype=np.float64) for c in zip(*rows, *extra, strict=True)))
+    arrays = (np.array(c, dtype=np.float64) for c in zip(*rows, *extra, strict=True))
+    with warnings.catch_warnings():
+        warnings.filterwarnings("ignore", "overflow encountered in divide", RuntimeWarning)
+        batch = flt.certify(*arrays)
     for i, (v, z, vl, u) in enumerate(rows):
         one = flt.certify(float(v), float(z), float(vl), float(u))
         for name in ("u", "feasible", "slack", "barrier", "guard", "active", "status"):
