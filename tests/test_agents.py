@@ -8,12 +8,12 @@ import math
 import gymnasium as gym
 import numpy as np
 import pytest
+from reference import resistance  # Fr(v) of eq. (26), written out
 
 from agents import AGENTS, Policy, make_agent
 from agents.idm import IDMAgent
 from agents.ppo import SHIPPED_MODELS, load_ppo, model_path
 from ncbf_gym import ACCEnv, ACCParams, ConfigError, SafetyFilterWrapper
-from ncbf_gym.dynamics import resistance
 from ncbf_gym.registration import ACC_ID
 
 PARAMS = ACCParams()
