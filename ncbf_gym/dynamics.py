@@ -7,10 +7,11 @@ State ``(v, z)``: ego speed v [m/s] and bumper gap z [m]; input u: traction forc
 :func:`step` integrates one zero-order-hold period with classical RK4 on ``substeps``
 equal substeps (the compiled :func:`ncbf_gym.core.model.rk4_period`). With the default 10
 substeps the error against a tight adaptive integrator is below 1e-9 m and 1e-10 m/s
-per 0.1 s step (``tests/test_dynamics.py``). The ego cannot reverse: when braking would
-drive ``v`` below 0 inside a substep, the car stops at the time the substep's own
-deceleration gives and stays at rest while the traction force does not exceed the
-Coulomb friction ``r0``.
+per 0.1 s step, and below 1e-8 m on a step that brakes to a halt inside the period (the
+stop-time rule; measured 1.9e-9 m) (``tests/test_dynamics.py``). The ego cannot
+reverse: when braking would drive ``v`` below 0 inside a substep, the car stops at the
+time the substep's own deceleration gives and stays at rest while the traction force
+does not exceed the Coulomb friction ``r0``.
 """
 
 from __future__ import annotations

@@ -9,12 +9,12 @@ import sys
 import gymnasium as gym
 import numpy as np
 import pytest
+from reference import resistance  # Fr(v) of eq. (26), written out
 
 from ncbf_gym import ACCEnv, ACCParams, ConfigError, SafetyFilterWrapper
 from ncbf_gym.agents import AGENTS, Policy, make_agent
 from ncbf_gym.agents.idm import IDMAgent
 from ncbf_gym.agents.ppo import SHIPPED_MODELS, ScaledObs, load_ppo, model_path
-from ncbf_gym.dynamics import resistance
 from ncbf_gym.registration import ACC_ID
 
 PARAMS = ACCParams()
@@ -72,9 +72,17 @@ def test_constant_agents():
 
 
 def test_idm_defaults_are_highway_env_constants():
-    agent = IDMAgent(PARAMS)
+    behavior = pytest.importorskip("highway_env.vehicle.behavior")
+    idm, agent = behavior.IDMVehicle, IDMAgent(PARAMS)
     assert (agent.comfort_acc_max, agent.comfort_acc_min) == (3.0, -5.0)
     assert (agent.time_wanted, agent.delta, agent.distance_wanted) == (1.5, 4.0, 10.0)
+    # the same numbers as highway-env's own IDMVehicle
+    assert (agent.comfort_acc_max, agent.comfort_acc_min) == (
+        idm.COMFORT_ACC_MAX,
+        idm.COMFORT_ACC_MIN,
+    )
+    assert (agent.time_wanted, agent.delta) == (idm.TIME_WANTED, idm.DELTA)
+    assert agent.distance_wanted == idm.DISTANCE_WANTED
     assert agent.target_speed == PARAMS.vT
 
 
