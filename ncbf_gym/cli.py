@@ -173,7 +173,7 @@ def _add_train_benchmark(sub) -> None:
 
 
 def _add_backend(parser: argparse.ArgumentParser, task: str) -> None:
-    from ncbf_gym.distributed import BACKENDS  # no Ray import: names only
+    from ncbf_gym.experiments.distributed import BACKENDS  # no Ray import: names only
 
     parser.add_argument(
         "--backend",
@@ -206,7 +206,7 @@ def _write(lines: Sequence[str]) -> None:
 
 
 def _cmd_reproduce(args: argparse.Namespace) -> int:
-    from ncbf_gym.reproduce import reproduce
+    from ncbf_gym.experiments.reproduce import reproduce
 
     out = _prepare_out(args.out)
     t0 = time.perf_counter()
@@ -237,8 +237,8 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
 
 
 def _cmd_feasibility(args: argparse.Namespace) -> int:
-    from ncbf_gym import plots
-    from ncbf_gym.feasibility import feasibility_map
+    from ncbf_gym.experiments import plots
+    from ncbf_gym.experiments.feasibility import feasibility_map
     from ncbf_gym.params import ACCParams
 
     out = _prepare_out(args.out)
@@ -285,8 +285,8 @@ EXIT_FAILED_TASKS = 1
 
 
 def _cmd_train(args: argparse.Namespace) -> int:
-    from ncbf_gym.distributed import check_backend
-    from ncbf_gym.training import load_ppo_config, train
+    from ncbf_gym.experiments.distributed import check_backend
+    from ncbf_gym.experiments.training import load_ppo_config, train
 
     check_backend(args.backend, args.address)
     config = load_ppo_config(args.config, env_id=args.env_id)
@@ -321,7 +321,7 @@ def _cmd_train(args: argparse.Namespace) -> int:
 
 
 def _train_seeds(args: argparse.Namespace, config, out: Path) -> int:
-    from ncbf_gym.training import train_seeds
+    from ncbf_gym.experiments.training import train_seeds
 
     result = train_seeds(config, out, args.seeds or 1, backend=args.backend, address=args.address)
     s = result.summary
@@ -348,8 +348,8 @@ def _train_seeds(args: argparse.Namespace, config, out: Path) -> int:
 
 
 def _cmd_benchmark(args: argparse.Namespace) -> int:
-    from ncbf_gym.benchmark import load_benchmark_config, run_benchmark
-    from ncbf_gym.distributed import check_backend
+    from ncbf_gym.experiments.benchmark import load_benchmark_config, run_benchmark
+    from ncbf_gym.experiments.distributed import check_backend
 
     check_backend(args.backend, args.address)
     config = load_benchmark_config(args.config, quick=args.quick)
@@ -393,7 +393,7 @@ def _scale(text: str) -> float:
 
 
 def _add_record(sub) -> None:
-    from ncbf_gym.video import POLICIES
+    from ncbf_gym.experiments.video import POLICIES
 
     rec = sub.add_parser(
         "record",
@@ -442,7 +442,7 @@ def _add_record(sub) -> None:
 def _cmd_record(args: argparse.Namespace) -> int:
     import gymnasium as gym
 
-    from ncbf_gym.video import check_video_path, record_episode, save_video
+    from ncbf_gym.experiments.video import check_video_path, record_episode, save_video
 
     check_video_path(args.out)  # before the episode: an MP4 without ffmpeg fails at once
     kwargs = dict(args.env_kwargs)
@@ -537,7 +537,7 @@ def _cmd_bench_extras(args: argparse.Namespace, out: Path) -> int:
 
     lines = []
     if args.solver_table:
-        from ncbf_gym.solver_table import solver_table, solver_table_markdown
+        from ncbf_gym.experiments.solver_table import solver_table, solver_table_markdown
 
         table = solver_table(args.table_states)
         command = f"ncbf-gym bench --solver-table --table-states {args.table_states}"
@@ -551,7 +551,7 @@ def _cmd_bench_extras(args: argparse.Namespace, out: Path) -> int:
             )
         lines += [f"  wrote {out / 'solver_table.md'}", f"  wrote {out / 'solver_table.json'}"]
     if args.soak is not None:
-        from ncbf_gym.soak import run_soak, write_soak
+        from ncbf_gym.experiments.soak import run_soak, write_soak
 
         runs = [
             {"capability": "within"},
@@ -581,7 +581,7 @@ def _cmd_bench_extras(args: argparse.Namespace, out: Path) -> int:
 def _cmd_bench(args: argparse.Namespace) -> int:
     import dataclasses
 
-    from ncbf_gym.bench import BenchConfig, run_bench, write_bench
+    from ncbf_gym.experiments.bench import BenchConfig, run_bench, write_bench
 
     out = _prepare_out(args.out)
     if args.solver_table or args.soak is not None:

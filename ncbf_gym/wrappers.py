@@ -13,20 +13,21 @@ the environment applies equals ``u_safe`` to ~1e-12 N.
 
 The record each step writes into ``info`` (the per-step ``safety/...`` keys and the running
 episode totals, with their units and types) and the JSON lines of the intervention log are
-defined in :mod:`ncbf_gym.record`, the one place that lists them; consumers read them
-through it (:func:`ncbf_gym.record.read`, :data:`ncbf_gym.record.INTERVENED`, ...). The
+defined in :mod:`ncbf_gym.filter.record`, the one place that lists them; consumers read them
+through it (:func:`ncbf_gym.filter.record.read`,
+:data:`ncbf_gym.filter.record.INTERVENED`, ...). The
 episode totals are running totals of the episode so far, on every step, so that the last
 step of an episode carries them whatever ends it (termination, a ``TimeLimit`` inside or
 outside this wrapper), for ``gymnasium.wrappers.RecordEpisodeStatistics`` and
 ``stable_baselines3.common.monitor.Monitor(env, info_keywords=EPISODE_KEYS)``.
 
 With ``log_path``, every step where the filter intervened or the QP was infeasible is
-appended to that file as one JSON object per line (:data:`ncbf_gym.record.LOG_FIELDS`),
+appended to that file as one JSON object per line (:data:`ncbf_gym.filter.record.LOG_FIELDS`),
 readable with ``pandas.read_json(path, lines=True)``. Give each environment its own file.
 
 Bad input: a NaN or infinite action, or one that is not a single number, raises
 ``InputError``. An action outside the Box is certified like any other: its force lies
-outside the input limits, the filter clips it (:data:`~ncbf_gym.record.ACTIVE` is
+outside the input limits, the filter clips it (:data:`~ncbf_gym.filter.record.ACTIVE` is
 ``"input"``) and the step counts as an intervention.
 """
 
@@ -41,13 +42,12 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from ncbf_gym import record
 from ncbf_gym.actions import ForceMap, scalar_action
 from ncbf_gym.errors import ConfigError, InputError
-from ncbf_gym.filter import INTERVENTION_TOL, SafetyFilter
+from ncbf_gym.filter import INTERVENTION_TOL, SafetyFilter, record
+from ncbf_gym.filter.backends import QPBackend
+from ncbf_gym.filter.record import EPISODE_KEYS, STEP_KEYS, EpisodeTotals, VectorTotals
 from ncbf_gym.params import ACCParams
-from ncbf_gym.qp import QPBackend
-from ncbf_gym.record import EPISODE_KEYS, STEP_KEYS, EpisodeTotals, VectorTotals
 
 __all__ = [
     "SafetyFilterWrapper",
@@ -96,9 +96,10 @@ class SafetyFilterWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         guard: ``"braking"`` (default) or ``None`` (the paper's NCBF alone).
         clf: Add the relaxed CLF row (off by default: a safe action passes untouched).
         solver: ``"analytic"`` (exact, default), ``"proxsuite"``, a qpsolvers name or a
-            :class:`~ncbf_gym.qp.QPBackend` instance (recorded in the env spec by its name).
+            :class:`~ncbf_gym.filter.backends.QPBackend` instance (recorded in the env spec by
+            its name).
         log_path: File to append one JSON line per intervention to (``None``: no log).
-        time_solver: Report the solve wall time in :data:`~ncbf_gym.record.SOLVE_TIME`;
+        time_solver: Report the solve wall time in :data:`~ncbf_gym.filter.record.SOLVE_TIME`;
             off by default so that ``info`` is a deterministic function of the seed and the
             actions
             (``gymnasium.utils.env_checker.check_env`` compares step infos exactly).
@@ -380,8 +381,8 @@ class VectorSafetyFilterWrapper(gym.vector.VectorWrapper):
     such as :class:`~ncbf_gym.envs.vector.ACCVectorEnv`, with next-step autoreset. Each
     environment's action is certified exactly as :class:`SafetyFilterWrapper` certifies it
     (the same filter, the same numbers), and ``info`` gets the same record
-    (:data:`~ncbf_gym.record.STEP_KEYS` and the running
-    :data:`~ncbf_gym.record.EPISODE_KEYS`) as arrays of shape ``(num_envs,)`` with the
+    (:data:`~ncbf_gym.filter.record.STEP_KEYS` and the running
+    :data:`~ncbf_gym.filter.record.EPISODE_KEYS`) as arrays of shape ``(num_envs,)`` with the
     masks ``"_" + key`` of Gymnasium's vector ``info``: an environment that this step
     resets has no filter record (mask False) and starts new episode totals. When every
     environment stepped, the masks are one read-only array.

@@ -108,7 +108,7 @@ def test_idm_follows_the_paper_lead_without_violating_a0():
 
 
 def test_paper_qp_matches_reproduce():
-    from ncbf_gym.reproduce import simulate
+    from ncbf_gym.experiments.reproduce import simulate
 
     run = simulate("ncbf", [18.0], steps=100)
     agent = make_agent("paper_qp")

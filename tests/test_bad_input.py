@@ -15,10 +15,10 @@ import yaml
 
 from ncbf_gym import ACCEnv, ACCParams, SafetyFilter, dynamics
 from ncbf_gym.agents import AGENTS, make_agent
-from ncbf_gym.config import config_path
 from ncbf_gym.envs.vector import ACCVectorEnv
 from ncbf_gym.errors import ConfigError, InputError, NCBFError
-from ncbf_gym.presets import wrap_filter
+from ncbf_gym.experiments.config import config_path
+from ncbf_gym.experiments.presets import wrap_filter
 from ncbf_gym.wrappers import SafetyFilterWrapper, VectorSafetyFilterWrapper
 
 P = ACCParams()
@@ -187,7 +187,7 @@ SCENARIOS = BENCHMARK["scenarios"]
     ],
 )
 def test_bad_ppo_config(tmp_path, change, needle):
-    from ncbf_gym.training import load_ppo_config
+    from ncbf_gym.experiments.training import load_ppo_config
 
     data = copy.deepcopy(PPO)
     data[BLOCK].update(change)
@@ -223,7 +223,7 @@ def test_bad_ppo_config(tmp_path, change, needle):
     ],
 )
 def test_bad_benchmark_config(tmp_path, change, needle):
-    from ncbf_gym.benchmark import load_benchmark_config
+    from ncbf_gym.experiments.benchmark import load_benchmark_config
 
     data = {**copy.deepcopy(BENCHMARK), **change}
     path = tmp_path / "benchmark.yaml"
@@ -253,10 +253,10 @@ def test_bad_highway_config(config, needle):
 
 # ---------------------------------------------------------------------- unknown names
 def _names():
-    from ncbf_gym.benchmark import load_benchmark_config
+    from ncbf_gym.experiments.benchmark import load_benchmark_config
+    from ncbf_gym.experiments.soak import run_soak
+    from ncbf_gym.experiments.solver_table import solver_table
     from ncbf_gym.lead import make_lead
-    from ncbf_gym.soak import run_soak
-    from ncbf_gym.solver_table import solver_table
 
     return {
         "barrier": (lambda: SafetyFilter(barrier="cbf"), "'cbf'", "'ncbf'"),

@@ -9,8 +9,8 @@ import statistics
 import pytest
 
 from ncbf_gym import ConfigError
-from ncbf_gym.bench import GOALS, BenchConfig, run_bench, write_bench
 from ncbf_gym.cli import main
+from ncbf_gym.experiments.bench import GOALS, BenchConfig, run_bench, write_bench
 
 TINY = BenchConfig(
     repeats=2,
@@ -126,8 +126,8 @@ def test_the_solver_only_floor_drives_the_filtered_trajectory():
     the wrapper's record, so that it is a floor of the filtered step."""
     import numpy as np
 
-    from ncbf_gym.bench import SolverOnly
     from ncbf_gym.envs.acc import ACCEnv
+    from ncbf_gym.experiments.bench import SolverOnly
     from ncbf_gym.wrappers import SafetyFilterWrapper
 
     floor, wrapped = SolverOnly(), SafetyFilterWrapper(ACCEnv())

@@ -11,7 +11,8 @@ import pytest
 import yaml
 
 from ncbf_gym import ConfigError
-from ncbf_gym.benchmark import (
+from ncbf_gym.cli import main
+from ncbf_gym.experiments.benchmark import (
     EPISODE_COLUMNS,
     TIMING_COLUMNS,
     BenchmarkConfig,
@@ -19,9 +20,8 @@ from ncbf_gym.benchmark import (
     run_benchmark,
     run_cell,
 )
-from ncbf_gym.cli import main
-from ncbf_gym.config import config_path
-from ncbf_gym.presets import FILTERS
+from ncbf_gym.experiments.config import config_path
+from ncbf_gym.experiments.presets import FILTERS
 
 SHIPPED = yaml.safe_load(config_path("benchmark.yaml").read_text())
 

@@ -14,8 +14,8 @@ import pytest
 from ncbf_gym import ACCEnv, ACCParams
 from ncbf_gym.agents import make_agent
 from ncbf_gym.envs.vector import ACCVectorEnv
-from ncbf_gym.qp import OPTIMALITY_TOL
-from ncbf_gym.soak import run_soak
+from ncbf_gym.experiments.soak import run_soak
+from ncbf_gym.filter.backends import OPTIMALITY_TOL
 from ncbf_gym.wrappers import SafetyFilterWrapper, VectorSafetyFilterWrapper
 
 P = ACCParams()
@@ -99,7 +99,7 @@ def test_vector_env_is_bitwise_reproducible(filtered):
 
 
 def test_quick_benchmark_cells_give_identical_rows_in_any_order():
-    from ncbf_gym.benchmark import load_benchmark_config, run_cell
+    from ncbf_gym.experiments.benchmark import load_benchmark_config, run_cell
 
     config = load_benchmark_config(quick=True)
     cells = config.cells()

@@ -17,8 +17,8 @@ import qpsolvers
 from ncbf_gym import ACCEnv, ACCParams, SafetyFilter, SolverError
 from ncbf_gym.cli import main
 from ncbf_gym.envs.vector import ACCVectorEnv
-from ncbf_gym.qp import OPTIMALITY_TOL, QPBackend
-from ncbf_gym.solver_table import newton_matrices, solver_table, solver_table_markdown
+from ncbf_gym.experiments.solver_table import newton_matrices, solver_table, solver_table_markdown
+from ncbf_gym.filter.backends import OPTIMALITY_TOL, QPBackend
 from ncbf_gym.wrappers import SafetyFilterWrapper, VectorSafetyFilterWrapper
 
 P = ACCParams()

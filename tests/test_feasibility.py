@@ -8,7 +8,7 @@ import pytest
 import reference as ref
 
 from ncbf_gym.errors import ConfigError, InputError
-from ncbf_gym.feasibility import (
+from ncbf_gym.experiments.feasibility import (
     exact_verdict,
     feasibility_map,
     theorem2,

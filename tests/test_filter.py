@@ -8,9 +8,9 @@ from helpers import random_states
 
 from ncbf_gym import ConfigError, InputError, NCBFError, SafetyFilter, SolverError
 from ncbf_gym.dynamics import step
+from ncbf_gym.experiments.reproduce import filter_check
 from ncbf_gym.filter import INTERVENTION_TOL
-from ncbf_gym.qp import QPBackend
-from ncbf_gym.reproduce import filter_check
+from ncbf_gym.filter.backends import QPBackend
 
 
 def test_scalar_in_scalar_out_and_fields(params):

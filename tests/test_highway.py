@@ -26,7 +26,6 @@ from ncbf_gym import (
     ConfigError,
     InputError,
     SafetyFilter,
-    video,
 )
 from ncbf_gym.cli import main
 from ncbf_gym.envs.highway import (
@@ -36,6 +35,7 @@ from ncbf_gym.envs.highway import (
     IDMLead,
     ProfileLeadVehicle,
 )
+from ncbf_gym.experiments import video
 from ncbf_gym.lead import LEAD_PROFILES
 from ncbf_gym.registration import (
     ACC_HIGHWAY_ID,

@@ -1,4 +1,5 @@
-"""Every metric of ncbf_gym.metrics on hand-made trajectories with answers worked by hand."""
+"""Every metric of ncbf_gym.experiments.metrics on hand-made trajectories with answers
+worked by hand."""
 
 from __future__ import annotations
 
@@ -8,7 +9,7 @@ import numpy as np
 import pytest
 
 from ncbf_gym import ACCParams, InputError
-from ncbf_gym.metrics import (
+from ncbf_gym.experiments.metrics import (
     METRICS,
     Trajectory,
     collision,

@@ -54,7 +54,11 @@ def test_wheel_maps_agents_and_configs_into_ncbf_gym(wheel):
     yamls = {p.name for p in (ROOT / "configs").glob("*.yaml")}
     assert yamls == {"benchmark.yaml", "ppo.yaml"}
     assert {f"ncbf_gym/configs/{y}" for y in yamls} <= names
-    assert {"ncbf_gym/config.py", "ncbf_gym/presets.py", "ncbf_gym/envs/acc.py"} <= names
+    assert {
+        "ncbf_gym/experiments/config.py",
+        "ncbf_gym/experiments/presets.py",
+        "ncbf_gym/envs/acc.py",
+    } <= names
     assert {"ncbf_gym/models/ppo.zip", "ncbf_gym/models/ppo_ncbf.zip"} <= names
 
 

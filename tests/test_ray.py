@@ -18,10 +18,10 @@ import pytest
 import ray  # the test extra installs it: a missing Ray fails here, it is not skipped
 import yaml
 
-import ncbf_gym.benchmark as benchmark
+import ncbf_gym.experiments.benchmark as benchmark
 from ncbf_gym import ConfigError
 from ncbf_gym.cli import EXIT_FAILED_TASKS, main
-from ncbf_gym.config import config_path
+from ncbf_gym.experiments.config import config_path
 from ncbf_gym.registration import ACC_ID
 
 # A small grid for the fault tests: 2 agents x 2 filters x 2 scenarios x 2 seeds.
@@ -98,7 +98,7 @@ def test_local_backend_never_imports_ray(tmp_path):
         "        '--scenarios', 'paper', '--seeds', '1', '--workers', '1', '--out', sys.argv[1]]\n"
         "assert main(argv) == 0\n"
         "assert main(['-q', 'train', '--help']) == 0\n"
-        "import ncbf_gym.training, ncbf_gym.distributed\n"
+        "import ncbf_gym.experiments.training, ncbf_gym.experiments.distributed\n"
         "print(sorted(m for m in sys.modules if m == 'ray' or m.startswith('ray.')))\n"
     )
     proc = subprocess.run(
@@ -242,7 +242,7 @@ def _ppo_config(tmp_path: Path) -> Path:
 def test_multi_seed_training_on_ray_writes_one_run_per_seed(ray_cluster, tmp_path, capsys):
     from stable_baselines3 import PPO
 
-    from ncbf_gym.training import load_ppo_config, train_seeds
+    from ncbf_gym.experiments.training import load_ppo_config, train_seeds
 
     path = _ppo_config(tmp_path)
     out = tmp_path / "ray"

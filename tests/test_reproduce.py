@@ -11,8 +11,15 @@ import pytest
 import yaml
 
 from ncbf_gym.errors import ConfigError
+from ncbf_gym.experiments.reproduce import (
+    COLUMNS,
+    STEPS,
+    V0S,
+    run_experiment,
+    simulate,
+    write_results,
+)
 from ncbf_gym.params import ACCParams
-from ncbf_gym.reproduce import COLUMNS, STEPS, V0S, run_experiment, simulate, write_results
 
 P = ACCParams()
 

@@ -11,7 +11,7 @@ import pytest
 
 from ncbf_gym import ACCParams, ConfigError
 from ncbf_gym.cli import main
-from ncbf_gym.soak import LEAD_KINDS, POLICIES, random_lead, run_soak, soak_markdown
+from ncbf_gym.experiments.soak import LEAD_KINDS, POLICIES, random_lead, run_soak, soak_markdown
 
 P = ACCParams()
 
@@ -86,7 +86,7 @@ def test_cli_soak_writes_json_and_markdown(tmp_path, capsys):
 def test_between_samples_follows_the_held_input_inside_the_step():
     from ncbf_gym import ACCParams
     from ncbf_gym.dynamics import step
-    from ncbf_gym.soak import between_samples
+    from ncbf_gym.experiments.soak import between_samples
 
     p = ACCParams()
     v, z, vl = np.array([25.0, 13.89]), np.array([40.0, 30.0]), np.array([13.89, 13.89])

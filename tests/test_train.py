@@ -10,9 +10,9 @@ import yaml
 
 from ncbf_gym import ConfigError
 from ncbf_gym.cli import main
-from ncbf_gym.config import config_path
+from ncbf_gym.experiments.config import config_path
+from ncbf_gym.experiments.training import load_ppo_config
 from ncbf_gym.registration import ACC_ID
-from ncbf_gym.training import load_ppo_config
 
 SHIPPED = yaml.safe_load(config_path("ppo.yaml").read_text())
 
@@ -73,7 +73,7 @@ def test_tiny_training_run_with_the_filter(tmp_path, capsys):
 
 
 def test_unfiltered_training_counts_collisions(tmp_path):
-    from ncbf_gym.training import train
+    from ncbf_gym.experiments.training import train
 
     config = load_ppo_config(_config(tmp_path, eval_episodes=0, filter="none"))
     result = train(config.replace(n_timesteps=1024), tmp_path / "none", progress=False)

@@ -8,14 +8,15 @@ exactly the paper's controller (:meth:`SafetyFilter.paper`).
 Every numeric backend's answer is checked against the exact analytic solution, which is
 always computed. The backend has failed when it raises (on any QP, feasible or not),
 returns nothing, a point of the wrong shape or a non-finite point, returns a point that
-violates a row by more than :data:`ncbf_gym.qp.VERIFY_TOL`, returns a feasible point
-whose input differs from the exact optimum by more than :data:`ncbf_gym.qp.OPTIMALITY_TOL`
-(a suboptimal answer is a wrong action too), reports a status other than solved on a
-feasible QP, or calls a feasible QP infeasible. Policy: with ``on_failure="analytic"``
+violates a row by more than :data:`ncbf_gym.filter.backends.VERIFY_TOL`, returns a
+feasible point whose input differs from the exact optimum by more than
+:data:`ncbf_gym.filter.backends.OPTIMALITY_TOL` (a suboptimal answer is a wrong action
+too), reports a status other than solved on a feasible QP, or calls a feasible QP
+infeasible. Policy: with ``on_failure="analytic"``
 (the default) the exact analytic solution, or on an infeasible QP its documented
 fallback, is applied instead and ``status`` says ``"failed: <reason>"`` (the wrappers
-pass it on in the record's :data:`~ncbf_gym.record.SOLVER_STATUS` and count it in
-:data:`~ncbf_gym.record.EPISODE_SOLVER_FAILURES`); with ``on_failure="raise"`` a
+pass it on in the record's :data:`~ncbf_gym.filter.record.SOLVER_STATUS` and count it in
+:data:`~ncbf_gym.filter.record.EPISODE_SOLVER_FAILURES`); with ``on_failure="raise"`` a
 ``SolverError`` is raised. A failing point is never applied. A backend that reports a
 non-solved status (without raising) on a QP that is infeasible agrees with the exact
 verdict: ``status`` is ``"infeasible"`` and the fallback is applied.
@@ -39,8 +40,7 @@ from ncbf_gym.core.compiled import entry_point
 from ncbf_gym.core.model import THREADS_FROM, model_of
 from ncbf_gym.dynamics import resistance
 from ncbf_gym.errors import ConfigError, SolverError
-from ncbf_gym.params import ACCParams
-from ncbf_gym.qp import (
+from ncbf_gym.filter.backends import (
     OPTIMALITY_TOL,
     VERIFY_TOL,
     Problem,
@@ -48,6 +48,7 @@ from ncbf_gym.qp import (
     make_backend,
     timed_solve,
 )
+from ncbf_gym.params import ACCParams
 
 __all__ = ["SafetyFilter", "FilterResult", "INTERVENTION_TOL", "ScalarSolution"]
 
@@ -176,7 +177,7 @@ class SafetyFilter:
         clf: Add the relaxed CLF row (eq. 28); off by default, so that a safe reference
             passes untouched.
         solver: ``"analytic"`` (exact, compiled), ``"proxsuite"``, any qpsolvers name,
-            or a :class:`~ncbf_gym.qp.QPBackend` instance.
+            or a :class:`~ncbf_gym.filter.backends.QPBackend` instance.
         params: ``ACCParams``, a dict of overrides, or ``None`` for the paper's values.
         hocbf_gains: HOCBF gains ``(p1, p2)`` [1/s].
         headway_time: Headway CBF time ``T_h`` [s].
@@ -187,7 +188,7 @@ class SafetyFilter:
             barriers' options.
         on_failure: ``"analytic"`` or ``"raise"``: what a numeric backend's failure does.
         speed_rows: Keep the speed rows (eq. 29); ``False`` drops them, for analysis of
-            the safety rows alone (:func:`ncbf_gym.feasibility.exact_verdict`).
+            the safety rows alone (:func:`ncbf_gym.experiments.feasibility.exact_verdict`).
 
     Raises:
         ConfigError: On an unknown name or an invalid gain or option.

@@ -4,16 +4,16 @@ Files (package data of :mod:`ncbf_gym.configs`, so ``pip install .`` has them; i
 repository they are the top-level ``configs/`` folder):
 
 * ``benchmark.yaml``: the default grid of ``ncbf-gym benchmark``
-  (:class:`ncbf_gym.benchmark.BenchmarkConfig`);
+  (:class:`ncbf_gym.experiments.benchmark.BenchmarkConfig`);
 * ``ppo.yaml``: PPO hyperparameters per env id, rl-baselines3-zoo style
-  (:class:`ncbf_gym.training.PPOConfig`).
+  (:class:`ncbf_gym.experiments.training.PPOConfig`).
 
 Every loader rejects unknown keys, wrong types, out-of-range values and unknown names with
 a :class:`~ncbf_gym.errors.ConfigError` that names the value and the valid choices, before
 any work starts.
 
 The filter presets that configs name (``filter``, ``filters``) are in
-:mod:`ncbf_gym.presets`.
+:mod:`ncbf_gym.experiments.presets`.
 """
 
 from __future__ import annotations

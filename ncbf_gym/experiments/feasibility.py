@@ -20,7 +20,7 @@ on the sign of ``theta = z - a0``:
 * ``theta > 0``: ``L_G Theta < 0``, the NCBF row is an upper bound on ``u``, and "it holds
   at ``u_min``" is exactly "the row is compatible with the input limits". Theorem 2 is
   necessary and sufficient here, and agrees with the exact interval test of
-  :mod:`ncbf_gym.qp` to round-off.
+  :mod:`ncbf_gym.filter.backends` to round-off.
 * ``theta < 0``: ``L_G Theta > 0``, the row is a LOWER bound on ``u``; it is compatible
   with the input limits iff it holds at ``u_max``. The paper's step from eq. (9) to
   eq. (10) divides by ``theta`` without flipping the inequality, so Theorem 2 there only

@@ -23,9 +23,9 @@ from matplotlib.patches import Patch
 if TYPE_CHECKING:
     from collections.abc import Mapping
 
-    from ncbf_gym.feasibility import FeasibilityMap
+    from ncbf_gym.experiments.feasibility import FeasibilityMap
+    from ncbf_gym.experiments.reproduce import Experiment, Run
     from ncbf_gym.params import ACCParams
-    from ncbf_gym.reproduce import Experiment, Run
 
 __all__ = [
     "DPI",
@@ -95,7 +95,7 @@ def fig_states(runs: Mapping[str, Run], params: ACCParams, path: str | Path) -> 
     """Fig. 4: speed ``v(t)`` and gap ``z(t)``, one column per barrier.
 
     Args:
-        runs: Barrier name -> :class:`~ncbf_gym.reproduce.Run`.
+        runs: Barrier name -> :class:`~ncbf_gym.experiments.reproduce.Run`.
         params: The parameters of the runs (for the reference lines ``vf``, ``a0``).
         path: Output PNG path.
     """
@@ -122,7 +122,7 @@ def fig_input_barrier(runs: Mapping[str, Run], params: ACCParams, path: str | Pa
     runs for comparison.
 
     Args:
-        runs: Barrier name -> :class:`~ncbf_gym.reproduce.Run`.
+        runs: Barrier name -> :class:`~ncbf_gym.experiments.reproduce.Run`.
         params: The parameters of the runs (for the input limits).
         path: Output PNG path.
     """
@@ -156,7 +156,7 @@ def fig_clf(runs: Mapping[str, Run], path: str | Path) -> Path:
     """Fig. 6: the CLF ``V = (v - vT)^2`` and its slack ``delta``, one column per barrier.
 
     Args:
-        runs: Barrier name -> :class:`~ncbf_gym.reproduce.Run`.
+        runs: Barrier name -> :class:`~ncbf_gym.experiments.reproduce.Run`.
         path: Output PNG path.
     """
     fig, axes = _grid(runs, 2)
@@ -203,7 +203,7 @@ def fig_input_theta(runs: Mapping[str, Run], params: ACCParams, path: str | Path
     """Fig. 7a: input ``u`` against ``theta = z - a0``; arrows point forward in time.
 
     Args:
-        runs: Barrier name -> :class:`~ncbf_gym.reproduce.Run`.
+        runs: Barrier name -> :class:`~ncbf_gym.experiments.reproduce.Run`.
         params: The parameters of the runs (``a0``, input limits).
         path: Output PNG path.
     """
@@ -239,7 +239,7 @@ def fig_gap_speed(runs: Mapping[str, Run], params: ACCParams, path: str | Path) 
     """Fig. 7b: gap ``z`` against speed ``v``; arrows point forward in time.
 
     Args:
-        runs: Barrier name -> :class:`~ncbf_gym.reproduce.Run`.
+        runs: Barrier name -> :class:`~ncbf_gym.experiments.reproduce.Run`.
         params: The parameters of the runs (``a0``, ``vf``).
         path: Output PNG path.
     """
@@ -278,7 +278,7 @@ def fig_feasibility(fmap: FeasibilityMap, path: str | Path) -> Path:
     ``z = a0``; the guard panel also ``h_b = 0``.
 
     Args:
-        fmap: What :func:`ncbf_gym.feasibility.feasibility_map` returned.
+        fmap: What :func:`ncbf_gym.experiments.feasibility.feasibility_map` returned.
         path: Output PNG path.
     """
     a0 = fmap.params.a0
@@ -324,7 +324,7 @@ def reproduce_figures(experiment: Experiment, out: str | Path) -> dict[str, Path
     """Every Section V figure of an experiment, written into ``out``.
 
     Args:
-        experiment: What :func:`ncbf_gym.reproduce.run_experiment` returned.
+        experiment: What :func:`ncbf_gym.experiments.reproduce.run_experiment` returned.
         out: Output directory.
 
     Returns:

@@ -11,7 +11,7 @@ together as one batch.
 Each run records ``steps + 1`` rows (``t = 0 .. steps dt``); at the last state the
 controller is evaluated too, so that ``u`` and ``delta`` are defined on every row.
 :func:`write_results` writes ``trajectories.csv``, ``summary.json``, ``config.yaml`` and the
-figures of :mod:`ncbf_gym.plots`.
+figures of :mod:`ncbf_gym.experiments.plots`.
 """
 
 from __future__ import annotations
@@ -31,9 +31,10 @@ import yaml
 
 from ncbf_gym import barriers
 from ncbf_gym._validate import choice
+from ncbf_gym.core.barriers import BARRIERS
 from ncbf_gym.dynamics import DEFAULT_SUBSTEPS, step
 from ncbf_gym.errors import ConfigError
-from ncbf_gym.filter import BARRIERS, SafetyFilter
+from ncbf_gym.filter import SafetyFilter
 from ncbf_gym.params import ACCParams
 
 __all__ = [
@@ -203,7 +204,8 @@ def simulate(
     """Run the paper's controller with one barrier from several initial speeds at once.
 
     Args:
-        barrier: A :data:`ncbf_gym.filter.BARRIERS` name (the paper: ``"ncbf"``, ``"hocbf"``).
+        barrier: A :data:`ncbf_gym.core.barriers.BARRIERS` name (the paper: ``"ncbf"``,
+            ``"hocbf"``).
         v0s: Initial speeds [m/s], >= 0.
         params: ``ACCParams``, a dict of overrides, or ``None`` for the paper's values.
         z0: Initial gap [m]; default ``params.z0``.
@@ -255,7 +257,7 @@ def run_experiment(
     Args:
         params: ``ACCParams``, a dict of overrides, or ``None`` for the paper's values.
         v0s: Initial speeds [m/s].
-        barrier_names: Barriers to run, each a :data:`ncbf_gym.filter.BARRIERS` name.
+        barrier_names: Barriers to run, each a :data:`ncbf_gym.core.barriers.BARRIERS` name.
         z0: Initial gap [m]; default ``params.z0``.
         steps: Control periods per run.
         substeps: RK4 substeps per period.
@@ -302,7 +304,7 @@ def write_results(
     Args:
         experiment: What :func:`run_experiment` returned.
         out: Output directory (created if missing).
-        figures: Also write the PNG figures of :func:`ncbf_gym.plots.reproduce_figures`.
+        figures: Also write the PNG figures of :func:`ncbf_gym.experiments.plots.reproduce_figures`.
 
     Returns:
         Name -> path of every file written.
@@ -326,7 +328,7 @@ def write_results(
     paths["config"].write_text(yaml.safe_dump(config, sort_keys=False))
 
     if figures:
-        from ncbf_gym import plots
+        from ncbf_gym.experiments import plots
 
         paths.update(plots.reproduce_figures(experiment, out))
     for name, path in paths.items():

@@ -14,7 +14,7 @@ the episode's wall time) are not deterministic and go to ``timing.csv`` instead.
 
 * ``"local"`` (the default): sequentially or in ``workers`` local processes; Ray is not
   imported;
-* ``"ray"``: one Ray task per ``(cell, seed)`` (:mod:`ncbf_gym.distributed`, the ``ray``
+* ``"ray"``: one Ray task per ``(cell, seed)`` (:mod:`ncbf_gym.experiments.distributed`, the ``ray``
   extra), on a local Ray instance with ``workers`` CPUs or on a cluster (``address``).
   A task that raises or whose worker dies is retried; one that fails every attempt is
   listed under ``failures`` in ``summary.json`` / ``summary.md`` and its row is missing
@@ -23,7 +23,7 @@ the episode's wall time) are not deterministic and go to ``timing.csv`` instead.
 It writes into the output directory:
 
 * ``episodes.csv``: one row per (cell, seed), columns :data:`EPISODE_COLUMNS`
-  (metrics of :mod:`ncbf_gym.metrics`);
+  (metrics of :mod:`ncbf_gym.experiments.metrics`);
 * ``timing.csv``: the same keys with ``mean_solve_time_us``, ``max_solve_time_us`` and
   ``wall_time_s``;
 * ``summary.md``: collisions per filter and scenario (all agents), then per scenario a
@@ -57,8 +57,9 @@ import gymnasium as gym
 import numpy as np
 import yaml
 
-from ncbf_gym import __version__, record
-from ncbf_gym.config import (
+from ncbf_gym import __version__
+from ncbf_gym.errors import ConfigError
+from ncbf_gym.experiments.config import (
     check_choice,
     check_float,
     check_int,
@@ -67,11 +68,11 @@ from ncbf_gym.config import (
     config_path,
     load_yaml,
 )
-from ncbf_gym.errors import ConfigError
+from ncbf_gym.experiments.metrics import METRICS, Trajectory, episode_metrics
+from ncbf_gym.experiments.presets import FILTER_LABELS, FILTERS, wrap_filter
+from ncbf_gym.filter import record
 from ncbf_gym.lead import LEAD_PROFILES, make_lead
-from ncbf_gym.metrics import METRICS, Trajectory, episode_metrics
 from ncbf_gym.params import ACCParams
-from ncbf_gym.presets import FILTER_LABELS, FILTERS, wrap_filter
 from ncbf_gym.registration import ACC_ID, MAX_EPISODE_STEPS
 
 __all__ = [
@@ -251,7 +252,7 @@ class BenchmarkConfig:
 
     Attributes:
         agents: Agent label -> :class:`AgentSpec`, in grid order.
-        filters: Filter presets (:data:`ncbf_gym.presets.FILTERS` names).
+        filters: Filter presets (:data:`ncbf_gym.experiments.presets.FILTERS` names).
         scenarios: Scenario label -> :class:`ScenarioSpec`.
         seeds: Seeds; each is one episode per cell.
         max_steps: Episode length [steps] (300 = 30 s).
@@ -558,7 +559,7 @@ class GridRun:
     Attributes:
         results: ``(cell, seed, result)`` per task that ran, in grid order.
         failures: Tasks that failed on every attempt (Ray backend only), as
-            :class:`ncbf_gym.distributed.TaskFailure`.
+            :class:`ncbf_gym.experiments.distributed.TaskFailure`.
         backend: How it ran: ``name`` and ``workers`` (local) or ``address``, ``cpus``
             and ``max_retries`` (Ray).
     """
@@ -590,7 +591,7 @@ def run_grid(
         address: Ray only: ``None`` starts a local Ray instance with ``config.workers``
             CPUs; ``"auto"``, ``"HOST:PORT"`` or ``"ray://HOST:PORT"`` joins a cluster.
         max_retries: Ray only: retries of a failed task (default
-            :data:`ncbf_gym.distributed.DEFAULT_MAX_RETRIES`).
+            :data:`ncbf_gym.experiments.distributed.DEFAULT_MAX_RETRIES`).
 
     Returns:
         A :class:`GridRun`.
@@ -599,12 +600,12 @@ def run_grid(
         ConfigError: An unknown backend, an address without ``backend="ray"``, or Ray
             asked for but not installed (the message says what to install).
     """
-    from ncbf_gym.distributed import DEFAULT_MAX_RETRIES, check_backend
+    from ncbf_gym.experiments.distributed import DEFAULT_MAX_RETRIES, check_backend
 
     check_backend(backend, address)
     tasks = config.tasks()
     if backend == "ray":
-        from ncbf_gym.distributed import run_tasks
+        from ncbf_gym.experiments.distributed import run_tasks
 
         retries = DEFAULT_MAX_RETRIES if max_retries is None else max_retries
         run = run_tasks(
@@ -921,7 +922,7 @@ def plot_traces(
     """Gap and speed of the first seed in ``scenario``: one column per filter, a line per agent."""
     import matplotlib
 
-    from ncbf_gym.plots import DPI
+    from ncbf_gym.experiments.plots import DPI
 
     params = config.acc_params
     seed = config.seeds[0]
@@ -968,7 +969,7 @@ def plot_safety_performance(
     """Reward against cost, one point per (agent, filter), averaged over the scenarios."""
     import matplotlib
 
-    from ncbf_gym.plots import DPI
+    from ncbf_gym.experiments.plots import DPI
 
     cmap = matplotlib.colormaps["tab10"]
     markers = ["o", "s", "^", "D", "v", "P", "X", "*"]
@@ -1045,7 +1046,7 @@ class BenchmarkResult:
         seconds: Wall time of the grid [s].
         cells: Number of cells.
         failures: Tasks that failed on every attempt (Ray backend), as
-            :class:`ncbf_gym.distributed.TaskFailure`; their rows are missing.
+            :class:`ncbf_gym.experiments.distributed.TaskFailure`; their rows are missing.
     """
 
     config: BenchmarkConfig
@@ -1101,7 +1102,8 @@ def write_report(
         out: Output directory (created if missing).
         seconds: Wall time of the grid [s], for the report.
         plots: Also write the PNG plots.
-        failures: Tasks that failed on every attempt (:class:`~ncbf_gym.distributed.TaskFailure`).
+        failures: Tasks that failed on every attempt
+            (:class:`~ncbf_gym.experiments.distributed.TaskFailure`).
         backend: How the grid ran (:attr:`GridRun.backend`).
 
     Returns:

@@ -2,11 +2,12 @@
 
 :func:`solver_table` solves the filter's QP (NCBF + braking guard + CLF, the full eq. 36
 with the guard row) at ``n_states`` random states with every installed qpsolvers solver
-(at its default settings) and with :class:`~ncbf_gym.qp.ProxsuiteBackend` (the filter's
+(at its default settings) and with :class:`~ncbf_gym.filter.backends.ProxsuiteBackend` (the filter's
 tuned proxsuite), in two scalings of the same problem:
 
 * ``scaled``: decision ``(a, delta)`` with ``a = u / M`` [m/s^2], the rows normalised to
-  unit length, as :meth:`ncbf_gym.qp.Problem.matrices` gives it (what the filter sends);
+  unit length, as :meth:`ncbf_gym.filter.backends.Problem.matrices` gives it (what the
+  filter sends);
 * ``newtons``: decision ``(u, delta)`` with ``u`` [N]: ``P_N = D P D``, ``q_N = D q``,
   ``G_N = G D`` with ``D = diag(1/M, 1)`` (the paper's cost ``((u - u_ref)/M)^2 + p
   delta^2``, ``P_N = diag(2/M^2, 2p)``), every bound row then multiplied by ``M`` so that
@@ -14,12 +15,12 @@ tuned proxsuite), in two scalings of the same problem:
   ``LgV u - delta <= -(LfV + chi3 V)``, as written in the paper.
 
 Every returned point is mapped back to ``(a, delta)`` and checked against the exact
-interval of the exact solution (:mod:`ncbf_gym.core.qp`). A *failure* is what the filter's failure
-policy (:mod:`ncbf_gym.filter`) catches: the solver raised, returned no point, a
-non-finite point or a point violating a row by more than :data:`ncbf_gym.qp.VERIFY_TOL`,
-returned a feasible point farther than :data:`ncbf_gym.qp.OPTIMALITY_TOL` from the exact
-optimum (suboptimal), reported a status other than solved on a feasible QP, or called a
-feasible QP infeasible.
+interval of the exact solution (:mod:`ncbf_gym.core.qp`). A *failure* is what the
+filter's failure policy (:mod:`ncbf_gym.filter`) catches: the solver raised, returned no
+point, a non-finite point or a point violating a row by more than
+:data:`ncbf_gym.filter.backends.VERIFY_TOL`, returned a feasible point farther than
+:data:`ncbf_gym.filter.backends.OPTIMALITY_TOL` from the exact optimum (suboptimal),
+reported a status other than solved on a feasible QP, or called a feasible QP infeasible.
 """
 
 from __future__ import annotations
@@ -32,8 +33,14 @@ import numpy as np
 
 from ncbf_gym.errors import ConfigError
 from ncbf_gym.filter import SafetyFilter
+from ncbf_gym.filter.backends import (
+    OPTIMALITY_TOL,
+    VERIFY_TOL,
+    backend_names,
+    make_backend,
+    timed_solve,
+)
 from ncbf_gym.params import ACCParams
-from ncbf_gym.qp import OPTIMALITY_TOL, VERIFY_TOL, backend_names, make_backend, timed_solve
 
 __all__ = ["solver_table", "solver_table_markdown", "newton_matrices", "SCALINGS"]
 
@@ -69,7 +76,7 @@ def newton_matrices(
 
 
 def _states(n: int, seed: int, params: ACCParams) -> tuple[np.ndarray, ...]:
-    """``n`` random ``(v, z, v_lead, u_ref)`` as :mod:`ncbf_gym.bench` draws them."""
+    """``n`` random ``(v, z, v_lead, u_ref)`` as :mod:`ncbf_gym.experiments.bench` draws them."""
     rng = np.random.default_rng(seed)
     v = rng.uniform(0.0, 40.0, n)  # [m/s]
     z = rng.uniform(0.0, 150.0, n)  # [m]
@@ -218,7 +225,8 @@ def solver_table_markdown(table: dict[str, Any], command: str | None = None) -> 
         f"[0, 30] m/s, u_ref within the input limits; seed {table['seed']}), "
         f"{table['feasible']:,} of them feasible; QP: {table['qp']}. Each solver at its "
         "default settings through qpsolvers, proxsuite with the filter's settings "
-        "(`ncbf_gym.qp.ProxsuiteBackend`). A failure is what the filter's policy catches "
+        "(`ncbf_gym.filter.backends.ProxsuiteBackend`). A failure is what the filter's policy "
+        "catches "
         f"(tolerance {table['verify_tol']:g} m/s^2 on a row, {table['optimality_tol']:g} "
         "m/s^2 from the exact optimum): the exact analytic solution is applied instead.",
         "",

@@ -19,7 +19,7 @@ from __future__ import annotations
 
 from typing import Any
 
-from ncbf_gym.config import check_choice
+from ncbf_gym.experiments.config import check_choice
 from ncbf_gym.wrappers import SafetyFilterWrapper
 
 __all__ = ["FILTERS", "FILTER_LABELS", "wrap_filter"]

@@ -1,7 +1,7 @@
 """Ray backend: run independent tasks (benchmark episodes, training seeds) as Ray tasks.
 
 This is the only module of ncbf-gym that imports Ray, and only inside its functions, so
-``import ncbf_gym.distributed`` works without Ray and the default ``--backend local``
+``import ncbf_gym.experiments.distributed`` works without Ray and the default ``--backend local``
 never loads it. Ray is the ``ray`` extra (``pip install "ncbf-gym[ray]"``).
 
 :func:`run_tasks` submits one Ray task per item (``@ray.remote`` with ``max_retries`` and

@@ -19,7 +19,7 @@ A run writes into its output directory:
 
 :func:`train_seeds` trains one run per seed (``ncbf-gym train --seeds N``), in this
 process one after the other (``backend="local"``) or as one Ray task per seed
-(``backend="ray"``, :mod:`ncbf_gym.distributed`): a Ray task trains in a temporary
+(``backend="ray"``, :mod:`ncbf_gym.experiments.distributed`): a Ray task trains in a temporary
 directory on its worker and sends the files back, and this process writes them, so both
 backends write the same files: each seed's run in ``seed_<seed>/`` (with a single seed,
 in the output directory itself) and ``seeds_summary.json`` beside them (every seed's
@@ -44,8 +44,9 @@ import gymnasium as gym
 import numpy as np
 import yaml
 
-from ncbf_gym import __version__, record
-from ncbf_gym.config import (
+from ncbf_gym import __version__
+from ncbf_gym.errors import ConfigError
+from ncbf_gym.experiments.config import (
     check_bool,
     check_choice,
     check_float,
@@ -54,9 +55,9 @@ from ncbf_gym.config import (
     config_path,
     load_yaml,
 )
-from ncbf_gym.errors import ConfigError
+from ncbf_gym.experiments.presets import FILTERS, wrap_filter
+from ncbf_gym.filter import record
 from ncbf_gym.lead import LEAD_PROFILES
-from ncbf_gym.presets import FILTERS, wrap_filter
 from ncbf_gym.registration import ACC_ID
 
 try:
@@ -167,7 +168,8 @@ class PPOConfig:
         policy: SB3 policy name.
         n_envs: Environments stepped together (``DummyVecEnv``).
         seed: Seed of SB3 and the environments.
-        filter: Filter preset (:data:`ncbf_gym.presets.FILTERS`) around every training env.
+        filter: Filter preset (:data:`ncbf_gym.experiments.presets.FILTERS`) around every
+            training env.
         env_kwargs: ``gym.make`` keyword arguments (``lead``, ``v0``, ``z0``, ``params``).
         obs_scale: Observation scales ``[v, z, v_lead]`` [m/s, m, m/s] inside the policy.
         eval_episodes: Episodes per lead profile of the final evaluation.
@@ -313,9 +315,9 @@ class SafetyCallback(_BaseCallback):
     """Per-rollout safety scalars for TensorBoard, and totals over the whole run.
 
     Reads ``self.locals["infos"]`` (the env's ``collision`` and ``cost``, the filter's
-    :data:`~ncbf_gym.record.INTERVENED`, :data:`~ncbf_gym.record.FEASIBLE` and
-    :data:`~ncbf_gym.record.FALLBACK`; an info without the record, see
-    :func:`~ncbf_gym.record.has_record`, is an unfiltered env's, which never intervenes)
+    :data:`~ncbf_gym.filter.record.INTERVENED`, :data:`~ncbf_gym.filter.record.FEASIBLE` and
+    :data:`~ncbf_gym.filter.record.FALLBACK`; an info without the record, see
+    :func:`~ncbf_gym.filter.record.has_record`, is an unfiltered env's, which never intervenes)
     and records at the end of each rollout:
     ``safety/intervention_rate``, ``safety/infeasible_rate`` and ``safety/fallback_rate``
     (per step), ``safety/collisions`` (episodes that ended in a collision), ``safety/cost``
@@ -566,7 +568,7 @@ class SeedsResult:
         seeds: The seeds asked for.
         runs: Seed -> :class:`TrainResult` of every seed that trained.
         failures: Seeds that failed on every attempt (Ray backend), as
-            :class:`ncbf_gym.distributed.TaskFailure` (key ``seed``).
+            :class:`ncbf_gym.experiments.distributed.TaskFailure` (key ``seed``).
         summary: The contents of ``seeds_summary.json``.
         paths: ``seeds_summary`` -> path, and ``seed_<seed>`` -> directory of each run.
         seconds: Wall time of all the runs [s].
@@ -708,7 +710,7 @@ def train_seeds(
         address: Ray only: ``None`` starts a local Ray instance with every CPU of this
             machine; ``"auto"``, ``"HOST:PORT"`` or ``"ray://HOST:PORT"`` joins a cluster.
         max_retries: Ray only: retries of a failed seed (default
-            :data:`ncbf_gym.distributed.DEFAULT_MAX_RETRIES`).
+            :data:`ncbf_gym.experiments.distributed.DEFAULT_MAX_RETRIES`).
         progress: Show a tqdm bar (``None``: only on a TTY).
 
     Returns:
@@ -718,7 +720,7 @@ def train_seeds(
         ConfigError: Bad seeds, an unknown backend, an address without ``backend="ray"``,
             or Ray asked for but not installed.
     """
-    from ncbf_gym.distributed import DEFAULT_MAX_RETRIES, check_backend
+    from ncbf_gym.experiments.distributed import DEFAULT_MAX_RETRIES, check_backend
 
     check_backend(backend, address)
     seed_list = _seeds(config, seeds)
@@ -731,7 +733,7 @@ def train_seeds(
     logger.info("training %d seed(s) %s, backend %s", len(seed_list), list(seed_list), backend)
     t0 = time.perf_counter()
     if backend == "ray":
-        from ncbf_gym.distributed import run_tasks
+        from ncbf_gym.experiments.distributed import run_tasks
 
         retries = DEFAULT_MAX_RETRIES if max_retries is None else max_retries
         run = run_tasks(

@@ -4,7 +4,7 @@
 :class:`~ncbf_gym.wrappers.VectorSafetyFilterWrapper` for at least ``n_steps`` filtered
 env-steps with random policies and randomised lead profiles, and counts what went wrong:
 collisions (``z <= 0``), violations (steps that end with ``z < a0``), infeasible QPs,
-fallbacks and solver faults (:data:`~ncbf_gym.record.SOLVER_STATUS` starting with
+fallbacks and solver faults (:data:`~ncbf_gym.filter.record.SOLVER_STATUS` starting with
 ``failed``).
 
 The work is split into rounds. Each round builds a fresh vector env of ``num_envs``
@@ -39,9 +39,10 @@ from typing import Any
 
 import numpy as np
 
-from ncbf_gym import barriers, dynamics, record
+from ncbf_gym import barriers, dynamics
 from ncbf_gym.envs.vector import ACCVectorEnv
 from ncbf_gym.errors import ConfigError
+from ncbf_gym.filter import record
 from ncbf_gym.lead import (
     LEAD_MAX_DECEL,
     BrakeLead,

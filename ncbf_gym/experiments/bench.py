@@ -46,8 +46,8 @@ from ncbf_gym.envs.acc import ACCEnv
 from ncbf_gym.envs.vector import ACCVectorEnv
 from ncbf_gym.errors import ConfigError
 from ncbf_gym.filter import SafetyFilter
+from ncbf_gym.filter.backends import backend_names, timed_solve
 from ncbf_gym.params import ACCParams
-from ncbf_gym.qp import backend_names, timed_solve
 from ncbf_gym.registration import ACC_ID, ACC_NCBF_ID
 from ncbf_gym.sb3 import SB3VecEnv
 from ncbf_gym.wrappers import SafetyFilterWrapper, VectorSafetyFilterWrapper

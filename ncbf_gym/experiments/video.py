@@ -23,8 +23,8 @@ from typing import Any
 
 import numpy as np
 
-from ncbf_gym import record
 from ncbf_gym.errors import ConfigError, InputError
+from ncbf_gym.filter import record
 
 __all__ = [
     "POLICIES",
