@@ -53,7 +53,8 @@ SCALINGS = ("scaled", "newtons")
 def newton_matrices(
     P: np.ndarray, q: np.ndarray, G: np.ndarray, h: np.ndarray, M: float
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """The scaled QP ``(P, q, G, h)`` of :meth:`ScaledQP.matrices` with the input in newtons.
+    """The scaled QP ``(P, q, G, h)`` of :meth:`~ncbf_gym.filter.backends.Problem.matrices`
+    with the input in newtons.
 
     Args:
         P, q, G, h: The scaled problem (decision ``(a, delta)``, ``a`` [m/s^2]).
