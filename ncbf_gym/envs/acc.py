@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import math
 from typing import Any, ClassVar
 
 import gymnasium as gym
@@ -12,6 +11,15 @@ from gymnasium.error import ResetNeeded
 
 from ncbf_gym import dynamics
 from ncbf_gym.actions import ForceMap, scalar_action
+from ncbf_gym.envs.task import (
+    COMFORT_WEIGHT,
+    GAP_RANGE,
+    V0_RANGE,
+    ACCTask,
+    check_v0,
+    check_z0,
+    top_speed,
+)
 from ncbf_gym.errors import ConfigError, InputError
 from ncbf_gym.lead import LeadProfile, make_lead
 from ncbf_gym.params import ACCParams
@@ -19,57 +27,25 @@ from ncbf_gym.params import ACCParams
 __all__ = ["ACCEnv", "ACCInterface", "top_speed", "check_v0", "check_z0"]
 
 
-def top_speed(params: ACCParams) -> float:
-    """The ego's top speed under full traction, where ``Fr(v) = ca M g`` [m/s].
-
-    Raises:
-        ConfigError: With ``r1 = r2 = 0`` there is no finite top speed.
-    """
-    u_max = params.u_max
-    if params.r2 > 0:
-        disc = params.r1 * params.r1 + 4.0 * params.r2 * (u_max - params.r0)
-        return max((-params.r1 + math.sqrt(max(disc, 0.0))) / (2.0 * params.r2), 0.0)
-    if params.r1 > 0:
-        return max((u_max - params.r0) / params.r1, 0.0)
-    raise ConfigError(
-        "ACCEnv needs r1 > 0 or r2 > 0 so that the ego has a finite top speed "
-        f"(got r1={params.r1}, r2={params.r2})"
-    )
-
-
-def check_v0(v0: object, v_top: float, err: type[Exception]) -> float:
-    """``v0`` as a float in ``[0, v_top]`` [m/s], else ``err`` naming it."""
-    if isinstance(v0, bool) or not isinstance(v0, (int, float, np.floating, np.integer)):
-        raise err(f"v0={v0!r} is invalid: expected a speed in [0, {v_top:.4g}] m/s")
-    x = float(v0)
-    if not 0.0 <= x <= v_top:
-        raise err(
-            f"v0={v0!r} is invalid: expected a speed in [0, {v_top:.4g}] m/s (the ego's top speed)"
-        )
-    return x
-
-
-def check_z0(z0: object, gap_range: float, err: type[Exception]) -> float:
-    """``z0`` as a float in ``(0, gap_range]`` [m], else ``err`` naming it."""
-    if isinstance(z0, bool) or not isinstance(z0, (int, float, np.floating, np.integer)):
-        raise err(f"z0={z0!r} is invalid: expected a gap in (0, {gap_range}] m")
-    x = float(z0)
-    if not 0.0 < x <= gap_range:
-        raise err(
-            f"z0={z0!r} is invalid: expected a gap in (0, {gap_range}] m (z <= 0 is a collision)"
-        )
-    return x
-
-
 class ACCInterface:
     """What a safety filter reads of an ACC environment, shared by ``ACCEnv`` and
-    ``ACCHighwayEnv``: the action-force map and the state ``acc_state``.
+    ``ACCHighwayEnv``: the action-force map and the state ``acc_state``; and the task's
+    constants (:mod:`ncbf_gym.envs.task`) under the names the environments give them.
 
-    The class using it sets ``force_map`` (:class:`~ncbf_gym.actions.ForceMap`) and keeps
-    ``_state = (v, z, v_lead)`` (``None`` before the first reset).
+    The class using it sets ``force_map`` (:class:`~ncbf_gym.actions.ForceMap`) and
+    ``task`` (:class:`~ncbf_gym.envs.task.ACCTask`), and keeps ``_state = (v, z, v_lead)``
+    (``None`` before the first reset).
     """
 
+    V0_RANGE = V0_RANGE  # [m/s]
+    """Range of the initial speed drawn when ``v0`` is None [m/s] (the task's)."""
+    gap_range = GAP_RANGE  # [m]
+    """Range of the gap sensor: the observed gap saturates here [m] (the task's)."""
+    COMFORT_WEIGHT = COMFORT_WEIGHT  # [-]
+    """Weight of the comfort term ``(u / u_scale)^2`` in the reward (the task's)."""
+
     force_map: ForceMap
+    task: ACCTask
     _state: tuple[float, float, float] | None = None
 
     def action_to_force(self, action: float) -> float:
@@ -99,6 +75,11 @@ class ACCEnv(ACCInterface, gym.Env):
 
     The lead follows a profile of :mod:`ncbf_gym.lead` (``"constant"`` is the paper's); the
     gap integrates the exact distance the lead travels in each period.
+
+    The reward, the cost, the termination, the observation and its bounds, and the checks
+    of the lead's speed and the initial state below are the rules of ``self.task``
+    (:class:`~ncbf_gym.envs.task.ACCTask`), the same for ``ACCVectorEnv`` and
+    ``ACCHighwayEnv``.
 
     ## Action Space
 
@@ -172,13 +153,6 @@ class ACCEnv(ACCInterface, gym.Env):
 
     metadata: ClassVar[dict[str, Any]] = {"render_modes": ["rgb_array"], "render_fps": 10}
 
-    V0_RANGE = (0.0, 30.0)  # [m/s]
-    """Range of the initial speed drawn when ``v0`` is None [m/s]."""
-    gap_range = 1000.0  # [m]
-    """Range of the gap sensor: the observed gap saturates here [m]."""
-    COMFORT_WEIGHT = 0.1  # [-]
-    """Weight of the comfort term ``(u / u_scale)^2`` in the reward."""
-
     def __init__(
         self,
         v0: float | None = None,
@@ -189,22 +163,12 @@ class ACCEnv(ACCInterface, gym.Env):
     ) -> None:
         self.params = ACCParams.coerce(params)
         p = self.params
-        self.top_speed = max(top_speed(p), p.vmax)  # [m/s]
-        self.v0 = None if v0 is None else self._check_v0(v0, ConfigError)
-        if z0 is None:
-            if not p.z0 <= self.gap_range:
-                raise ConfigError(
-                    f"params.z0={p.z0} exceeds the gap sensor range {self.gap_range} m"
-                )
-            self.z0 = p.z0
-        else:
-            self.z0 = self._check_z0(z0, ConfigError)
+        self.task = task = ACCTask(p)  # reward, cost, termination, observation, checks
+        self.top_speed = task.v_top  # [m/s]
+        self.v0 = None if v0 is None else task.check_v0(v0, ConfigError)
+        self.z0 = task.initial_gap(z0)
         self.lead = make_lead(lead, p)
-        if self.lead.max_speed is not None and self.lead.max_speed > p.vmax:
-            raise ConfigError(
-                f"lead profile {self.lead!r} reaches {self.lead.max_speed} m/s, above "
-                f"vmax = {p.vmax} m/s (the bound of the lead-speed observation)"
-            )
+        task.check_lead(self.lead)
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ConfigError(
                 f"unknown render_mode {render_mode!r}; valid choices are "
@@ -213,44 +177,16 @@ class ACCEnv(ACCInterface, gym.Env):
         self.render_mode = render_mode
 
         self.action_space = spaces.Box(-1.0, 1.0, shape=(1,), dtype=np.float32)
-        self._z_low = -self.top_speed * p.dt  # [m] lowest gap after a colliding step
-        self.observation_space = spaces.Box(
-            low=np.array([0.0, self._z_low, 0.0], dtype=np.float32),
-            high=np.array([self.top_speed, self.gap_range, p.vmax], dtype=np.float32),
-            dtype=np.float32,
-        )
+        self.observation_space = task.observation_space()
         self.force_map = ForceMap.of(p)  # actions [-1, 1] -> forces [u_min, u_max] [N]
-        self._u_scale = max(p.u_max, -p.u_min)  # [N] comfort normalisation
-        self._v_scale = max(p.vT, 1.0)  # [m/s] tracking normalisation
         self._state: tuple[float, float, float] | None = None  # (v, z, v_lead)
         self._k = 0  # steps since reset
-
-    # ------------------------------------------------------------------ checks
-    def _check_v0(self, v0: object, err: type[Exception]) -> float:
-        return check_v0(v0, self.top_speed, err)
-
-    def _check_z0(self, z0: object, err: type[Exception]) -> float:
-        return check_z0(z0, self.gap_range, err)
 
     # ------------------------------------------------------------------ state
     @property
     def time(self) -> float:
         """Time since the start of the episode [s]."""
         return self._k * self.params.dt
-
-    def _lead_speed(self, t: float) -> float:
-        v = self.lead.speed(t)
-        if not 0.0 <= v <= self.params.vmax:
-            raise InputError(
-                f"lead speed v_lead={v!r} at t={t:.6g} s is outside [0, vmax = "
-                f"{self.params.vmax}] m/s"
-            )
-        return v
-
-    def _obs(self) -> np.ndarray:
-        v, z, v_lead = self._state
-        z = min(max(z, self._z_low), self.gap_range)
-        return np.array([min(v, self.top_speed), z, v_lead], dtype=np.float32)
 
     # ------------------------------------------------------------------ API
     def reset(
@@ -262,17 +198,16 @@ class ACCEnv(ACCInterface, gym.Env):
         unknown = sorted(set(options) - {"v0", "z0"})
         if unknown:
             raise InputError(f"unknown reset option(s) {unknown}; valid ones are ['v0', 'z0']")
-        if options.get("v0") is not None:
-            v = self._check_v0(options["v0"], InputError)
-        elif self.v0 is not None:
-            v = self.v0
-        else:
-            v = float(self.np_random.uniform(*self.V0_RANGE))
-        z = self.z0 if options.get("z0") is None else self._check_z0(options["z0"], InputError)
+        task = self.task
+        v0, z0 = options.get("v0"), options.get("z0")
+        v0 = self.v0 if v0 is None else task.check_v0(v0, InputError)
+        v = task.initial_speed(v0, self.np_random)
+        z = self.z0 if z0 is None else task.check_z0(z0, InputError)
         self.lead.reset(self.np_random)
         self._k = 0
-        self._state = (v, z, self._lead_speed(0.0))
-        return self._obs(), {"t": 0.0}
+        v_lead = task.check_lead_speed(self.lead.speed(0.0), 0.0)
+        self._state = (v, z, v_lead)
+        return task.observation(v, z, v_lead), {"t": 0.0}
 
     def step(self, action: Any) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
         if self._state is None:
@@ -290,20 +225,18 @@ class ACCEnv(ACCInterface, gym.Env):
         self._k += 1
         t1 = self._k * dt
         v1, z1 = float(v1), float(z1)
-        self._state = (v1, z1, self._lead_speed(t1))
-
-        e = (v1 - p.vT) / self._v_scale
-        c = u / self._u_scale
-        reward = 1.0 - min(1.0, e * e) - self.COMFORT_WEIGHT * c * c
-        collision = z1 <= 0.0
+        task = self.task
+        vl1 = task.check_lead_speed(self.lead.speed(t1), t1)
+        self._state = (v1, z1, vl1)
+        collision = task.collision(z1)
         info = {
-            "cost": 1.0 if z1 < p.a0 else 0.0,
+            "cost": task.cost(z1),
             "collision": collision,
             "t": t1,
             "u": u,
             "action_clipped": clipped,
         }
-        return self._obs(), reward, collision, False, info
+        return task.observation(v1, z1, vl1), task.reward(v1, u), collision, False, info
 
     # ------------------------------------------------------------------ render
     def render(self) -> np.ndarray | None:

@@ -45,7 +45,8 @@ except ImportError as exc:  # pragma: no cover - depends on the installed extras
 
 from ncbf_gym import dynamics
 from ncbf_gym.actions import ForceMap, scalar_action
-from ncbf_gym.envs.acc import ACCEnv, ACCInterface, check_v0, check_z0, top_speed
+from ncbf_gym.envs.acc import ACCInterface
+from ncbf_gym.envs.task import ACCTask
 from ncbf_gym.errors import ConfigError, InputError
 from ncbf_gym.lead import LEAD_PROFILES, LeadProfile, make_lead
 from ncbf_gym.params import ACCParams
@@ -335,6 +336,9 @@ class ACCHighwayEnv(ACCInterface, HighwayEnv):
     or is highway-env's ``IDMVehicle`` (``lead="idm"``, see :class:`IDMLead`). Behind the
     ego, ``rear_vehicles_count`` highway-env IDM cars may follow it; they react to the ego
     but never act on it (their collision checks are off), so the ego's model stays exact.
+    Reward, cost, termination, the ``ACCState`` observation and the checks of the lead and
+    the start are ``ACC-v0``'s: the rules of ``self.task``
+    (:class:`~ncbf_gym.envs.task.ACCTask`).
 
     ## Action Space
 
@@ -425,12 +429,6 @@ class ACCHighwayEnv(ACCInterface, HighwayEnv):
 
     metadata: ClassVar[dict[str, Any]] = {"render_modes": ["rgb_array"], "render_fps": 10}
 
-    V0_RANGE = ACCEnv.V0_RANGE  # [m/s]
-    """Range of the initial speed drawn when ``v0`` is None [m/s]."""
-    gap_range = ACCEnv.gap_range  # [m]
-    """Range of the gap sensor: the observed gap saturates here [m]."""
-    COMFORT_WEIGHT = ACCEnv.COMFORT_WEIGHT  # [-]
-    """Weight of the comfort term ``(u / u_scale)^2`` in the reward."""
     EGO_COLOR = VehicleGraphics.EGO_COLOR
     """Colour of the ego in renderings (green)."""
     LEAD_COLOR = VehicleGraphics.PURPLE
@@ -540,9 +538,8 @@ class ACCHighwayEnv(ACCInterface, HighwayEnv):
 
     def _check_config(self, c: dict, params: ACCParams) -> dict[str, Any]:
         """Validate the merged config; return the attributes it derives."""
-        out: dict[str, Any] = {"params": params}
-        v_top = max(top_speed(params), params.vmax)  # [m/s]
-        out["top_speed"] = v_top
+        task = ACCTask(params)  # reward, cost, termination, observation, checks
+        out: dict[str, Any] = {"params": params, "task": task, "top_speed": task.v_top}
         pf = _real(
             "policy_frequency", c["policy_frequency"], lambda x: x > 0, "a frequency > 0 [Hz]"
         )
@@ -564,21 +561,10 @@ class ACCHighwayEnv(ACCInterface, HighwayEnv):
                 f"expected an integer multiple of policy_frequency = {pf:.6g} Hz"
             )
         out["_frames"] = int(frames)
-        out["v0"] = None if c["v0"] is None else self._check_v0(c["v0"], v_top, ConfigError)
-        if c["z0"] is None:
-            if not params.z0 <= self.gap_range:
-                raise ConfigError(
-                    f"params.z0={params.z0} exceeds the gap sensor range {self.gap_range} m"
-                )
-            out["z0"] = params.z0
-        else:
-            out["z0"] = self._check_z0(c["z0"], ConfigError)
+        out["v0"] = None if c["v0"] is None else task.check_v0(c["v0"], ConfigError)
+        out["z0"] = task.initial_gap(c["z0"])
         lead = _make_lead(c["lead"], params)
-        if lead.max_speed is not None and lead.max_speed > params.vmax:
-            raise ConfigError(
-                f"lead {lead!r} reaches {lead.max_speed} m/s, above vmax = {params.vmax} m/s "
-                "(the bound of the lead-speed observation)"
-            )
+        task.check_lead(lead)
         out["lead"] = lead
         n = c["rear_vehicles_count"]
         if isinstance(n, bool) or not isinstance(n, (int, np.integer)):
@@ -623,14 +609,7 @@ class ACCHighwayEnv(ACCInterface, HighwayEnv):
             )
         self._check_observation_config(c["observation"])
         out["force_map"] = ForceMap.of(params)
-        out["_u_scale"] = max(params.u_max, -params.u_min)  # [N]
-        out["_v_scale"] = max(params.vT, 1.0)  # [m/s]
-        out["_z_low"] = -v_top * params.dt  # [m]
-        out["_acc_observation_space"] = spaces.Box(
-            low=np.array([0.0, -v_top * params.dt, 0.0], dtype=np.float32),
-            high=np.array([v_top, self.gap_range, params.vmax], dtype=np.float32),
-            dtype=np.float32,
-        )
+        out["_acc_observation_space"] = task.observation_space()
         return out
 
     @staticmethod
@@ -663,12 +642,6 @@ class ACCHighwayEnv(ACCInterface, HighwayEnv):
                 f"unknown parameter(s) {unknown} of observation type {kind!r}; valid ones "
                 f"are {valid}"
             )
-
-    def _check_v0(self, v0: object, v_top: float, err: type[Exception]) -> float:
-        return check_v0(v0, v_top, err)
-
-    def _check_z0(self, z0: object, err: type[Exception]) -> float:
-        return check_z0(z0, self.gap_range, err)
 
     def update_metadata(self, video_real_time_ratio: float = 1.0) -> None:
         """``render_fps``: one frame per action, in real time by default [Hz]."""
@@ -703,18 +676,10 @@ class ACCHighwayEnv(ACCInterface, HighwayEnv):
 
     # ------------------------------------------------------------------ state
     def _lead_speed(self) -> float:
-        v = float(self.lead_vehicle.speed)
-        if not 0.0 <= v <= self.params.vmax:
-            raise InputError(
-                f"lead speed v_lead={v!r} at t={self._k * self.params.dt:.6g} s is outside "
-                f"[0, vmax = {self.params.vmax}] m/s"
-            )
-        return v
+        return self.task.check_lead_speed(float(self.lead_vehicle.speed), self._k * self.params.dt)
 
     def _acc_observation(self) -> np.ndarray:
-        v, z, v_lead = self._state
-        z = min(max(z, self._z_low), self.gap_range)
-        return np.array([min(v, self.top_speed), z, v_lead], dtype=np.float32)
+        return self.task.observation(*self._state)
 
     # ------------------------------------------------------------------ scene
     def _reset(self) -> None:
@@ -737,7 +702,7 @@ class ACCHighwayEnv(ACCInterface, HighwayEnv):
         p = self.params
         rng = self.np_random
         if v0 is None:
-            v0 = self.v0 if self.v0 is not None else float(rng.uniform(*self.V0_RANGE))
+            v0 = self.task.initial_speed(self.v0, rng)
         z0 = self.z0 if z0 is None else z0
         n_rear = int(self.config["rear_vehicles_count"])
         spacing = 12.0 + 1.0 * v0 + Vehicle.LENGTH  # [m] highway-env's default spacing
@@ -787,10 +752,10 @@ class ACCHighwayEnv(ACCInterface, HighwayEnv):
             self.configure(options["config"])
         v0 = options.get("v0")
         if v0 is not None:
-            v0 = self._check_v0(v0, self.top_speed, InputError)
+            v0 = self.task.check_v0(v0, InputError)
         z0 = options.get("z0")
         if z0 is not None:
-            z0 = self._check_z0(z0, InputError)
+            z0 = self.task.check_z0(z0, InputError)
         self.time = 0.0
         self.steps = 0
         self._k = 0
@@ -827,8 +792,7 @@ class ACCHighwayEnv(ACCInterface, HighwayEnv):
         z1 = z + lead_distance - ego.step_distance
         v1 = float(ego.speed)
         self._state = (v1, z1, self._lead_speed())
-        collision = z1 <= 0.0
-        if collision:
+        if self.task.collision(z1):
             for vehicle in (ego, lead):
                 vehicle.crashed = True
                 vehicle.color = VehicleGraphics.RED
@@ -857,20 +821,19 @@ class ACCHighwayEnv(ACCInterface, HighwayEnv):
 
     def _reward(self, action: Any) -> float:
         """``ACC-v0``'s reward: speed tracking of ``vT`` minus a comfort term."""
-        p = self.params
-        e = (self._state[0] - p.vT) / self._v_scale
-        c = self._last["u"] / self._u_scale
-        return 1.0 - min(1.0, e * e) - self.COMFORT_WEIGHT * c * c
+        return self.task.reward(self._state[0], self._last["u"])
 
     def _rewards(self, action: Any) -> dict[str, float]:
-        p = self.params
-        e = (self._state[0] - p.vT) / self._v_scale
-        c = self._last["u"] / self._u_scale
-        return {"tracking": 1.0 - min(1.0, e * e), "comfort": -self.COMFORT_WEIGHT * c * c}
+        """The two terms of :meth:`_reward`, which is their sum."""
+        task = self.task
+        return {
+            "tracking": task.tracking_reward(self._state[0]),
+            "comfort": -task.comfort_penalty(self._last["u"]),
+        }
 
     def _is_terminated(self) -> bool:
         """A collision with the lead, ``z <= 0``."""
-        return bool(self._state[1] <= 0.0)
+        return bool(self.task.collision(self._state[1]))
 
     def _is_truncated(self) -> bool:
         """After ``config["duration"]`` seconds, if set."""
@@ -880,8 +843,8 @@ class ACCHighwayEnv(ACCInterface, HighwayEnv):
     def _info(self, obs: Any, action: Any = None) -> dict[str, Any]:
         z = self._state[1]
         return {
-            "cost": 1.0 if z < self.params.a0 else 0.0,
-            "collision": bool(z <= 0.0),
+            "cost": self.task.cost(z),
+            "collision": bool(self.task.collision(z)),
             "t": self._k * self.params.dt,
             "u": self._last["u"],
             "action_clipped": self._last["clipped"],

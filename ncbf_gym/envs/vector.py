@@ -98,6 +98,7 @@ class ACCVectorEnv(VectorEnv):
         first = ACCEnv(v0=v0, z0=z0, lead=specs[0], params=params, render_mode=render_mode)
         self.single = first
         self.params = first.params
+        self.task = first.task  # the rules of ACCEnv, applied to arrays
         self.num_envs = n
         self.max_episode_steps = None if max_episode_steps is None else int(max_episode_steps)
         self.render_mode = render_mode
@@ -114,9 +115,8 @@ class ACCVectorEnv(VectorEnv):
         self._row_lead: list[Any] = []
         self._per_episode = np.zeros(n, dtype=bool)  # rows recomputed at each reset
         for i, spec in enumerate(specs):
-            if i > 0 and (spec is not specs[0] or isinstance(spec, str | dict)):
-                ACCEnv(lead=spec, params=self.params)  # same checks as a single env
             profile = make_lead(spec, self.params)
+            self.task.check_lead(profile)  # the checks of a single env
             if isinstance(profile, RandomLead | CallableLead):
                 profile = copy.deepcopy(profile)
                 rows[i] = len(self._row_lead)
@@ -143,19 +143,11 @@ class ACCVectorEnv(VectorEnv):
         self._k = np.zeros(n, dtype=np.int64)
         self._autoreset = np.zeros(n, dtype=bool)
         self._ready = False
-        self._u_scale = max(self.params.u_max, -self.params.u_min)  # [N]
-        self._v_scale = max(self.params.vT, 1.0)  # [m/s]
 
     # ------------------------------------------------------------------ lead tables
     def _fill_row(self, r: int, profile: Any) -> None:
         speeds, dists = profile.table(self._length, self.params.dt)
-        bad = ~((speeds >= 0.0) & (speeds <= self.params.vmax))
-        if np.any(bad):
-            k = int(np.argmax(bad))
-            raise InputError(
-                f"lead speed v_lead={speeds[k]!r} at t={k * self.params.dt:.6g} s is outside "
-                f"[0, vmax = {self.params.vmax}] m/s"
-            )
+        self.task.check_lead_speed(speeds, 0.0, self.params.dt)
         self._lead_v[r] = speeds
         self._lead_d[r] = dists
 
@@ -194,29 +186,20 @@ class ACCVectorEnv(VectorEnv):
             raise ResetNeeded(f"ACCVectorEnv.{what} is undefined before reset()")
 
     def _obs(self) -> np.ndarray:
-        single = self.single
-        obs = np.empty((self.num_envs, 3), dtype=np.float32)
-        obs[:, 0] = np.minimum(self._v, single.top_speed)
-        obs[:, 1] = np.minimum(np.maximum(self._z, single._z_low), single.gap_range)
-        obs[:, 2] = self._vl
-        return obs
+        return self.task.observation(self._v, self._z, self._vl)
 
     def _reset_envs(self, idx: np.ndarray, seeds: Sequence[int | None], options: dict) -> None:
         """Reset the environments ``idx`` as ``ACCEnv.reset`` does, one generator each."""
-        single = self.single
+        single, task = self.single, self.task
         v0_opt, z0_opt = options.get("v0"), options.get("z0")
         for i, seed in zip(idx, seeds, strict=True):
             if seed is not None or self._rngs[i] is None:
                 self._rngs[i], _ = seeding.np_random(seed)
             rng = self._rngs[i]
-            if v0_opt is not None:
-                v = single._check_v0(_pick(v0_opt, i), InputError)
-            elif single.v0 is not None:
-                v = single.v0
-            else:
-                v = float(rng.uniform(*ACCEnv.V0_RANGE))
-            z0 = _pick(z0_opt, i)
-            z = single.z0 if z0 is None else single._check_z0(z0, InputError)
+            v0, z0 = _pick(v0_opt, i), _pick(z0_opt, i)
+            v0 = single.v0 if v0 is None else task.check_v0(v0, InputError)
+            v = task.initial_speed(v0, rng)
+            z = single.z0 if z0 is None else task.check_z0(z0, InputError)
             profile = self._leads[i]
             profile.reset(rng)
             if self._per_episode[i]:
@@ -320,16 +303,15 @@ class ACCVectorEnv(VectorEnv):
             v1, z1, _ = dynamics.step(self._v, self._z, self._vl, u, p, lead_distance=lead_d)
         k1 = k + 1
         vl1 = self._lead_v[self._rows, np.minimum(k1, self._length)]
-        e = (v1 - p.vT) / self._v_scale
-        c = u / self._u_scale
-        reward = 1.0 - np.minimum(1.0, e * e) - ACCEnv.COMFORT_WEIGHT * c * c
-        collision = z1 <= 0.0
+        task = self.task
+        reward = task.reward(v1, u)
+        collision = task.collision(z1)
         if self.max_episode_steps is None:
             truncated = np.zeros(n, dtype=bool)
         else:
             truncated = k1 >= self.max_episode_steps
         self._v, self._z, self._vl, self._k = v1, z1, vl1, k1
-        cost = np.where(z1 < p.a0, 1.0, 0.0)
+        cost = task.cost(z1)
         t = k1 * p.dt
         if np.any(resets):
             # Next-step autoreset: these environments start over; their action is unused.

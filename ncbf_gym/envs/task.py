@@ -1,0 +1,316 @@
+"""The rules of the ACC task, defined once for ``ACC-v0``, its vector env and ``ACCHighway-v0``.
+
+The dynamics (:mod:`ncbf_gym.dynamics`) say how the cars move; this module says what an
+environment makes of the state: its reward, its cost, when an episode ends, what it
+observes and within which bounds, which lead speeds and initial states are valid, and the
+ego's top speed. :class:`~ncbf_gym.envs.acc.ACCEnv`,
+:class:`~ncbf_gym.envs.vector.ACCVectorEnv` and
+:class:`~ncbf_gym.envs.highway.ACCHighwayEnv` each hold an :class:`ACCTask` and apply it.
+
+Each rule is one formula that takes floats (the scalar envs) or numpy arrays of the same
+shape (the vector env, elementwise) and gives on each element the value of the scalar
+case, bit for bit. Comparisons and arithmetic are written with operators, which mean the
+same on both; a minimum or maximum is ``xp.minimum``/``xp.maximum`` of a namespace ``xp``
+chosen by the argument's type: :data:`_Floats` (Python's ``min`` and ``max``, the same
+IEEE result at a tenth of a numpy call's cost) for a Python float, numpy for anything
+else (arrays, numpy scalars).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from typing import Any, TypeVar
+
+import numpy as np
+from gymnasium import spaces
+
+from ncbf_gym.errors import ConfigError, InputError
+from ncbf_gym.params import ACCParams
+
+__all__ = [
+    "ACCTask",
+    "COMFORT_WEIGHT",
+    "GAP_RANGE",
+    "V0_RANGE",
+    "check_v0",
+    "check_z0",
+    "top_speed",
+]
+
+V0_RANGE = (0.0, 30.0)  # [m/s]
+"""Range of the initial ego speed drawn when no ``v0`` is given [m/s]."""
+GAP_RANGE = 1000.0  # [m]
+"""Range of the gap sensor: the observed gap saturates here [m]."""
+COMFORT_WEIGHT = 0.1  # [-]
+"""Weight of the comfort term ``(u / u_scale)^2`` in the reward [-]."""
+
+Value = TypeVar("Value", float, np.ndarray)
+"""A float, or a numpy array of them (each rule applies elementwise)."""
+
+
+class _Floats:
+    """``minimum`` and ``maximum`` of floats, as ``np.minimum`` and ``np.maximum`` of arrays."""
+
+    minimum = min
+    maximum = max
+
+
+def top_speed(params: ACCParams) -> float:
+    """The ego's top speed under full traction, where ``Fr(v) = ca M g`` [m/s].
+
+    Args:
+        params: The ACC parameters.
+
+    Returns:
+        The largest root ``v >= 0`` of ``r0 + r1 v + r2 v^2 = u_max`` [m/s] (0 if none).
+
+    Raises:
+        ConfigError: With ``r1 = r2 = 0`` there is no finite top speed.
+    """
+    u_max = params.u_max
+    if params.r2 > 0:
+        disc = params.r1 * params.r1 + 4.0 * params.r2 * (u_max - params.r0)
+        return max((-params.r1 + math.sqrt(max(disc, 0.0))) / (2.0 * params.r2), 0.0)
+    if params.r1 > 0:
+        return max((u_max - params.r0) / params.r1, 0.0)
+    raise ConfigError(
+        "ACCEnv needs r1 > 0 or r2 > 0 so that the ego has a finite top speed "
+        f"(got r1={params.r1}, r2={params.r2})"
+    )
+
+
+def check_v0(v0: object, v_top: float, err: type[Exception]) -> float:
+    """An initial ego speed, checked.
+
+    Args:
+        v0: The speed [m/s].
+        v_top: The largest valid speed [m/s] (the observation's speed bound).
+        err: The exception class to raise.
+
+    Returns:
+        ``v0`` as a float in ``[0, v_top]`` [m/s].
+
+    Raises:
+        err: ``v0`` is not a real number in ``[0, v_top]`` (the message names it).
+    """
+    if isinstance(v0, bool) or not isinstance(v0, (int, float, np.floating, np.integer)):
+        raise err(f"v0={v0!r} is invalid: expected a speed in [0, {v_top:.4g}] m/s")
+    x = float(v0)
+    if not 0.0 <= x <= v_top:
+        raise err(
+            f"v0={v0!r} is invalid: expected a speed in [0, {v_top:.4g}] m/s (the ego's top speed)"
+        )
+    return x
+
+
+def check_z0(z0: object, gap_range: float, err: type[Exception]) -> float:
+    """An initial gap, checked.
+
+    Args:
+        z0: The gap [m].
+        gap_range: The largest valid gap [m] (the gap sensor's range).
+        err: The exception class to raise.
+
+    Returns:
+        ``z0`` as a float in ``(0, gap_range]`` [m].
+
+    Raises:
+        err: ``z0`` is not a real number in ``(0, gap_range]`` (the message names it).
+    """
+    if isinstance(z0, bool) or not isinstance(z0, (int, float, np.floating, np.integer)):
+        raise err(f"z0={z0!r} is invalid: expected a gap in (0, {gap_range}] m")
+    x = float(z0)
+    if not 0.0 < x <= gap_range:
+        raise err(
+            f"z0={z0!r} is invalid: expected a gap in (0, {gap_range}] m (z <= 0 is a collision)"
+        )
+    return x
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class ACCTask:
+    """The task of the ACC environments for one set of parameters.
+
+    With the speed ``v`` [m/s] and gap ``z`` [m] after a step, the lead's speed ``v_lead``
+    [m/s] and the force ``u`` [N] applied during it:
+
+    * reward: ``1 - min(1, ((v - vT) / max(vT, 1 m/s))^2) - 0.1 (u / max(ca, cd) M g)^2``,
+      speed tracking of ``vT`` in ``[0, 1]`` minus a comfort term in ``[0, 0.1]``;
+    * cost: 1.0 when ``z < a0``, else 0.0 (the Safety-Gymnasium convention);
+    * termination: a collision, ``z <= 0``;
+    * observation: ``[min(v, v_top), min(max(z, z_low), gap_range), v_lead]`` as float32,
+      in the box ``[0, z_low, 0] .. [v_top, gap_range, vmax]``, with
+      ``v_top = max(top_speed(params), vmax)`` and ``z_low = -v_top dt`` (the gap can only
+      be negative on the step that collides, by at most one step at top speed);
+    * the lead's speed must stay within ``[0, vmax]``;
+    * the initial state: ``v0`` in ``[0, v_top]`` (drawn uniformly from :data:`V0_RANGE`
+      when not given), ``z0`` in ``(0, gap_range]`` (``params.z0`` when not given).
+
+    The methods of the rules take floats or numpy arrays of one shape (elementwise).
+
+    Args:
+        params: The ACC parameters.
+
+    Attributes:
+        params: The ACC parameters.
+        v_top: Bound of the observed speed, ``max(top_speed(params), vmax)`` [m/s].
+        z_low: Lowest observed gap, ``-v_top dt`` [m].
+        gap_range: Highest observed gap, :data:`GAP_RANGE` [m].
+        v_scale: Normalisation of the speed error, ``max(vT, 1)`` [m/s].
+        u_scale: Normalisation of the force, ``max(u_max, -u_min)`` [N].
+
+    Raises:
+        ConfigError: ``params`` give no finite top speed (``r1 = r2 = 0``).
+    """
+
+    params: ACCParams
+    v_top: float = dataclasses.field(init=False)
+    z_low: float = dataclasses.field(init=False)
+    gap_range: float = dataclasses.field(init=False)
+    v_scale: float = dataclasses.field(init=False)
+    u_scale: float = dataclasses.field(init=False)
+
+    def __post_init__(self) -> None:
+        p = self.params
+        v_top = max(top_speed(p), p.vmax)
+        derived = {
+            "v_top": v_top,  # [m/s]
+            "z_low": -v_top * p.dt,  # [m]
+            "gap_range": GAP_RANGE,  # [m]
+            "v_scale": max(p.vT, 1.0),  # [m/s]
+            "u_scale": max(p.u_max, -p.u_min),  # [N]
+        }
+        for name, value in derived.items():
+            object.__setattr__(self, name, value)
+
+    # ------------------------------------------------------------------ reward
+    def tracking_reward(self, v: Value) -> Value:
+        """Speed tracking ``1 - min(1, ((v - vT) / v_scale)^2)`` in ``[0, 1]`` of a speed [m/s]."""
+        xp = _Floats if type(v) is float else np
+        e = (v - self.params.vT) / self.v_scale
+        return 1.0 - xp.minimum(1.0, e * e)
+
+    def comfort_penalty(self, u: Value) -> Value:
+        """Comfort term ``0.1 (u / u_scale)^2`` in ``[0, 0.1]`` of a force [N]."""
+        c = u / self.u_scale
+        return COMFORT_WEIGHT * c * c
+
+    def reward(self, v: Value, u: Value) -> Value:
+        """Reward of a step: ``tracking_reward(v) - comfort_penalty(u)``.
+
+        Args:
+            v: Speed after the step [m/s].
+            u: Force applied during the step [N].
+        """
+        return self.tracking_reward(v) - self.comfort_penalty(u)
+
+    # ------------------------------------------------------------------ safety
+    def cost(self, z: Value) -> Value:
+        """Cost of a step that ends with gap ``z`` [m]: 1.0 if ``z < a0``, else 0.0."""
+        return (z < self.params.a0) * 1.0
+
+    def collision(self, z: Value) -> bool | np.ndarray:
+        """Whether a gap ``z`` [m] is a collision, ``z <= 0``: the termination."""
+        return z <= 0.0
+
+    # ------------------------------------------------------------------ observation
+    def observation(self, v: Value, z: Value, v_lead: Value) -> np.ndarray:
+        """``[v, z, v_lead]`` as observed: float32, the speed and gap clipped to the box.
+
+        Args:
+            v: Ego speed [m/s].
+            z: Gap [m]; beyond ``gap_range`` the sensor saturates.
+            v_lead: Lead speed [m/s] (checked by :meth:`check_lead_speed`, not clipped).
+
+        Returns:
+            Shape ``(3,)`` for floats, ``(n, 3)`` for arrays of shape ``(n,)``.
+        """
+        xp = _Floats if type(v) is float else np
+        v_obs = xp.minimum(v, self.v_top)
+        z_obs = xp.minimum(xp.maximum(z, self.z_low), self.gap_range)
+        if xp is _Floats:
+            return np.array([v_obs, z_obs, v_lead], dtype=np.float32)
+        obs = np.empty((*np.shape(v), 3), dtype=np.float32)
+        obs[..., 0] = v_obs
+        obs[..., 1] = z_obs
+        obs[..., 2] = v_lead
+        return obs
+
+    def observation_space(self) -> spaces.Box:
+        """The observation box ``[0, z_low, 0] .. [v_top, gap_range, vmax]`` (float32)."""
+        return spaces.Box(
+            low=np.array([0.0, self.z_low, 0.0], dtype=np.float32),
+            high=np.array([self.v_top, self.gap_range, self.params.vmax], dtype=np.float32),
+            dtype=np.float32,
+        )
+
+    # ------------------------------------------------------------------ lead
+    def check_lead_speed(self, v_lead: Value, t: float, dt: float = 0.0) -> Value:
+        """Lead speeds, checked against ``[0, vmax]``.
+
+        Args:
+            v_lead: The lead's speed at time ``t`` [m/s], or an array of its speeds at
+                ``t + k dt``, ``k = 0, 1, ...`` (a lead table).
+            t: Time of ``v_lead`` (of its first element) since the start of the episode [s].
+            dt: Time between the elements of an array [s].
+
+        Returns:
+            ``v_lead``.
+
+        Raises:
+            InputError: Naming the (first) speed outside ``[0, vmax]`` or NaN, and its time.
+        """
+        ok = (v_lead >= 0.0) & (v_lead <= self.params.vmax)
+        if ok is True or np.all(ok):  # ``is True``: a float's fast path, no numpy call
+            return v_lead
+        if np.ndim(ok) == 0:
+            bad_v, bad_t = v_lead, t
+        else:
+            k = int(np.argmax(~ok))
+            bad_v, bad_t = v_lead[k], t + k * dt
+        raise InputError(
+            f"lead speed v_lead={bad_v!r} at t={bad_t:.6g} s is outside [0, vmax = "
+            f"{self.params.vmax}] m/s"
+        )
+
+    def check_lead(self, lead: Any) -> None:
+        """A lead whose known top speed (``lead.max_speed`` [m/s], or ``None``) is checked.
+
+        Raises:
+            ConfigError: ``lead.max_speed`` exceeds ``vmax``, the lead-speed bound.
+        """
+        if lead.max_speed is not None and lead.max_speed > self.params.vmax:
+            raise ConfigError(
+                f"lead {lead!r} reaches {lead.max_speed} m/s, above vmax = "
+                f"{self.params.vmax} m/s (the bound of the lead-speed observation)"
+            )
+
+    # ------------------------------------------------------------------ initial state
+    def check_v0(self, v0: object, err: type[Exception]) -> float:
+        """``v0`` [m/s] as a float in ``[0, v_top]``, else ``err`` (:func:`check_v0`)."""
+        return check_v0(v0, self.v_top, err)
+
+    def check_z0(self, z0: object, err: type[Exception]) -> float:
+        """``z0`` [m] as a float in ``(0, gap_range]``, else ``err`` (:func:`check_z0`)."""
+        return check_z0(z0, self.gap_range, err)
+
+    def initial_gap(self, z0: object = None) -> float:
+        """The configured initial gap [m]: ``z0`` checked, or ``params.z0`` if it is None.
+
+        Raises:
+            ConfigError: ``z0`` (or ``params.z0``) is outside ``(0, gap_range]``.
+        """
+        if z0 is not None:
+            return self.check_z0(z0, ConfigError)
+        if not self.params.z0 <= self.gap_range:
+            raise ConfigError(
+                f"params.z0={self.params.z0} exceeds the gap sensor range {self.gap_range} m"
+            )
+        return self.params.z0
+
+    def initial_speed(self, v0: float | None, rng: np.random.Generator) -> float:
+        """``v0`` [m/s] (already checked), or one uniform draw from :data:`V0_RANGE` of ``rng``."""
+        if v0 is not None:
+            return v0
+        return float(rng.uniform(*V0_RANGE))
