@@ -63,6 +63,24 @@ def test_observation_bounds():
     assert slow.z_low == pytest.approx(-5.5)
 
 
+# ---------------------------------------------------------------------- action
+@pytest.mark.parametrize(
+    ("a", "expected", "clipped"),
+    [
+        (0.5, 0.5, False),
+        (1.0, 1.0, False),  # the bounds themselves are not clipped
+        (-1.0, -1.0, False),
+        (-0.0, -0.0, False),
+        (1.5, 1.0, True),
+        (-3.0, -1.0, True),
+    ],
+)
+def test_action_clip_by_hand(a, expected, clipped):
+    out, flag = TASK.clip_action(a)
+    assert out == expected and math.copysign(1.0, out) == math.copysign(1.0, expected)
+    assert type(out) is float and flag is clipped
+
+
 # ---------------------------------------------------------------------- reward
 @pytest.mark.parametrize(
     ("v", "u", "expected"),
@@ -136,6 +154,7 @@ def test_rules_on_arrays_equal_the_rules_on_each_float_bit_for_bit():
     v = np.concatenate([rng.uniform(0.0, 200.0, n), [0.0, 24.0, 48.0, TASK.v_top]])
     z = np.concatenate([rng.uniform(-30.0, 1500.0, n), [0.0, 10.0, -0.0, 1000.0]])
     u = np.concatenate([rng.uniform(-U_MAX, U_MAX, n), [0.0, U_MAX, -U_MAX, -0.0]])
+    a = np.concatenate([rng.uniform(-2.0, 2.0, n), [-1.0, 1.0, -0.0, 0.0]])
     v_lead = rng.uniform(0.0, 55.0, v.size)
     scalar = {
         "reward": [TASK.reward(a, b) for a, b in zip(v.tolist(), u.tolist(), strict=True)],
@@ -143,6 +162,8 @@ def test_rules_on_arrays_equal_the_rules_on_each_float_bit_for_bit():
         "comfort": [TASK.comfort_penalty(b) for b in u.tolist()],
         "cost": [TASK.cost(c) for c in z.tolist()],
         "collision": [TASK.collision(c) for c in z.tolist()],
+        "action": [TASK.clip_action(x)[0] for x in a.tolist()],
+        "action_clipped": [TASK.clip_action(x)[1] for x in a.tolist()],
     }
     arrays = {
         "reward": TASK.reward(v, u),
@@ -150,6 +171,8 @@ def test_rules_on_arrays_equal_the_rules_on_each_float_bit_for_bit():
         "comfort": TASK.comfort_penalty(u),
         "cost": TASK.cost(z),
         "collision": TASK.collision(z),
+        "action": TASK.clip_action(a)[0],
+        "action_clipped": TASK.clip_action(a)[1],
     }
     for name, values in scalar.items():
         expected = np.array(values)
@@ -238,6 +261,11 @@ def _envs():
         ("cost", lambda self, z: z * 0.0 + 7.0, lambda out: np.all(out[4]["cost"] == 7.0)),
         ("collision", lambda self, z: z > -math.inf, lambda out: np.all(out[2])),
         (
+            "clip_action",  # every action clipped to 0: no force
+            lambda self, a: (a * 0.0, (a == a) | True),
+            lambda out: np.all(out[4]["action_clipped"]) and np.all(out[4]["u"] == 0.0),
+        ),
+        (
             "observation",
             lambda self, v, z, v_lead: np.full((*np.shape(v), 3), -3.0, np.float32),
             lambda out: np.all(out[0] == -3.0),
@@ -303,11 +331,13 @@ def test_acc_env_rollout_equals_the_rules_on_its_state():
     task = env.task
     ends = 0
     for _ in range(600):
-        obs, reward, terminated, truncated, info = env.step(rng.uniform(-0.5, 1.2, 1))
+        action = rng.uniform(-0.5, 1.2, 1)
+        obs, reward, terminated, truncated, info = env.step(action)
         v, z, v_lead = env.acc_state
         assert reward == task.reward(v, info["u"])
         assert info["cost"] == task.cost(z) and info["collision"] is task.collision(z)
         assert terminated is task.collision(z) and truncated is False
+        assert info["action_clipped"] is task.clip_action(float(action[0]))[1]
         np.testing.assert_array_equal(obs, task.observation(v, z, v_lead))
         if terminated:
             ends += 1

@@ -212,10 +212,8 @@ class ACCEnv(ACCInterface, gym.Env):
     def step(self, action: Any) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
         if self._state is None:
             raise ResetNeeded("Cannot call ACCEnv.step() before calling reset()")
-        a = scalar_action(action)
-        clipped = a < -1.0 or a > 1.0
-        if clipped:
-            a = min(max(a, -1.0), 1.0)
+        task = self.task
+        a, clipped = task.clip_action(scalar_action(action))
         p = self.params
         u = self.force_map.force(a)  # [N]
         v, z, v_lead = self._state
@@ -225,7 +223,6 @@ class ACCEnv(ACCInterface, gym.Env):
         self._k += 1
         t1 = self._k * dt
         v1, z1 = float(v1), float(z1)
-        task = self.task
         vl1 = task.check_lead_speed(self.lead.speed(t1), t1)
         self._state = (v1, z1, vl1)
         collision = task.collision(z1)

@@ -771,10 +771,7 @@ class ACCHighwayEnv(ACCInterface, HighwayEnv):
     def step(self, action: Any) -> tuple[Any, float, bool, bool, dict[str, Any]]:
         if self._state is None or self.road is None:
             raise ResetNeeded("Cannot call ACCHighwayEnv.step() before calling reset()")
-        a = scalar_action(action)
-        clipped = a < -1.0 or a > 1.0
-        if clipped:
-            a = min(max(a, -1.0), 1.0)
+        a, clipped = self.task.clip_action(scalar_action(action))
         p = self.params
         z = self._state[1]
         ego, lead = self.vehicle, self.lead_vehicle

@@ -135,6 +135,7 @@ class ACCTask:
     With the speed ``v`` [m/s] and gap ``z`` [m] after a step, the lead's speed ``v_lead``
     [m/s] and the force ``u`` [N] applied during it:
 
+    * action: clipped to ``[-1, 1]`` (and flagged when it was outside);
     * reward: ``1 - min(1, ((v - vT) / max(vT, 1 m/s))^2) - 0.1 (u / max(ca, cd) M g)^2``,
       speed tracking of ``vT`` in ``[0, 1]`` minus a comfort term in ``[0, 0.1]``;
     * cost: 1.0 when ``z < a0``, else 0.0 (the Safety-Gymnasium convention);
@@ -183,6 +184,22 @@ class ACCTask:
         }
         for name, value in derived.items():
             object.__setattr__(self, name, value)
+
+    # ------------------------------------------------------------------ action
+    def clip_action(self, a: Value) -> tuple[Value, bool | np.ndarray]:
+        """An action clipped to ``[-1, 1]``, and whether it was outside (``action_clipped``).
+
+        Args:
+            a: The action [-]; a NaN passes unflagged (the envs reject it before).
+
+        Returns:
+            ``(min(max(a, -1), 1), a < -1 or a > 1)``.
+        """
+        clipped = (a < -1.0) | (a > 1.0)
+        if clipped is False:  # a float within the bounds (the common case): as it is
+            return a, clipped
+        xp = _Floats if type(a) is float else np
+        return xp.minimum(xp.maximum(a, -1.0), 1.0), clipped
 
     # ------------------------------------------------------------------ reward
     def tracking_reward(self, v: Value) -> Value:

@@ -276,8 +276,7 @@ class ACCVectorEnv(VectorEnv):
                 f"actions of environments {idx} are not finite ({a[idx].tolist()}): expected "
                 "numbers in [-1, 1]"
             )
-        clipped = (a < -1.0) | (a > 1.0)
-        a = np.minimum(np.maximum(a, -1.0), 1.0)
+        a, clipped = self.task.clip_action(a)
         p = self.params
         u = self.force_map.force(a)  # [N]
         k = self._k
