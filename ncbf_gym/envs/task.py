@@ -11,7 +11,7 @@ Each rule is one formula that takes floats (the scalar envs) or numpy arrays of 
 shape (the vector env, elementwise) and gives on each element the value of the scalar
 case, bit for bit. Comparisons and arithmetic are written with operators, which mean the
 same on both; a minimum or maximum is ``xp.minimum``/``xp.maximum`` of a namespace ``xp``
-chosen by the argument's type: :data:`_Floats` (Python's ``min`` and ``max``, the same
+chosen by the argument's type: :class:`_Floats` (Python's ``min`` and ``max``, the same
 IEEE result at a tenth of a numpy call's cost) for a Python float, numpy for anything
 else (arrays, numpy scalars).
 """
