@@ -128,7 +128,7 @@ def test_small_batches_equal_the_large_batch_and_the_reference(barrier, guard, c
 
 @pytest.mark.parametrize("shape", [(0,), (), (1,), (2, 3), (5, 7)])
 def test_the_lean_array_paths_keep_the_shape_and_the_types(shape):
-    """Empty, 0-d, one state, a small 2-D batch (the scalar loop), a larger one (batched)."""
+    """Empty, 0-d, one state, a small 2-D batch and a larger one keep their shape."""
     flt = SafetyFilter(params=PARAMS)
     rng = np.random.default_rng(7)
     v, z, vl, u = (

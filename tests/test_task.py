@@ -346,7 +346,7 @@ def test_acc_env_rollout_equals_the_rules_on_its_state():
 
 
 def test_vector_env_rollout_equals_the_rules_on_its_states():
-    n = 40  # above the scalar loop: the batched dynamics
+    n = 40
     env = ACCVectorEnv(n, lead="brake", max_episode_steps=100)
     rng = np.random.default_rng(2)
     env.reset(seed=2)

@@ -8,7 +8,6 @@ import pytest
 
 import ncbf_gym  # noqa: F401  (registers the ids)
 from ncbf_gym import ConfigError, InputError
-from ncbf_gym.envs import vector as vector_module
 from ncbf_gym.envs.vector import ACCVectorEnv
 from ncbf_gym.registration import ACC_HOCBF_ID, ACC_ID, ACC_NCBF_ID
 from ncbf_gym.wrappers import EPISODE_KEYS, STEP_KEYS, VectorSafetyFilterWrapper
@@ -54,8 +53,7 @@ def test_equals_sync_vector_env_of_acc_env_bit_for_bit(lead):
     assert ends >= 6  # collisions and truncations at 300 steps, then autoreset
 
 
-def test_batched_dynamics_above_the_scalar_loop_equal_sync_bit_for_bit():
-    assert 40 > vector_module._SCALAR_LOOP  # one batched dynamics call per step
+def test_forty_envs_equal_sync_bit_for_bit():
     ends = _compare(40, "random", steps=320, seed=5)
     assert ends >= 40
 

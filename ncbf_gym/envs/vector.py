@@ -33,8 +33,6 @@ __all__ = ["ACCVectorEnv"]
 
 _CHUNK = 1000
 """Table length [steps] when there is no ``max_episode_steps``; tables grow by doubling."""
-_SCALAR_LOOP = 32
-"""Up to this many envs, a Python loop of the lean scalar step beats one batched call."""
 
 
 class ACCVectorEnv(VectorEnv):
@@ -284,22 +282,7 @@ class ACCVectorEnv(VectorEnv):
             self._grow()
         k_lead = np.minimum(k, self._length - 1)
         lead_d = self._lead_d[self._rows, k_lead]
-        if n <= _SCALAR_LOOP:  # few envs: the lean scalar step per env (bit for bit the same)
-            steps = [
-                dynamics.step(*args, p, lead_distance=d)
-                for *args, d in zip(
-                    self._v.tolist(),
-                    self._z.tolist(),
-                    self._vl.tolist(),
-                    u.tolist(),
-                    lead_d.tolist(),
-                    strict=True,
-                )
-            ]
-            v1 = np.array([s[0] for s in steps])
-            z1 = np.array([s[1] for s in steps])
-        else:
-            v1, z1, _ = dynamics.step(self._v, self._z, self._vl, u, p, lead_distance=lead_d)
+        v1, z1, _ = dynamics.step(self._v, self._z, self._vl, u, p, lead_distance=lead_d)
         k1 = k + 1
         vl1 = self._lead_v[self._rows, np.minimum(k1, self._length)]
         task = self.task
