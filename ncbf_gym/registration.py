@@ -37,6 +37,16 @@ from typing import Any
 
 import gymnasium as gym
 
+from ncbf_gym.envs.acc import ACCEnv
+from ncbf_gym.envs.vector import ACCVectorEnv
+from ncbf_gym.errors import ConfigError
+from ncbf_gym.wrappers import (
+    WRAPPER_OPTIONS,
+    FilteredEnv,
+    SafetyFilterWrapper,
+    VectorSafetyFilterWrapper,
+)
+
 __all__ = [
     "ACC_ID",
     "ACC_NCBF_ID",
@@ -47,6 +57,7 @@ __all__ = [
     "MAX_EPISODE_STEPS",
     "VECTOR_ENTRY_POINTS",
     "make_filtered_acc",
+    "make_filtered_acc_highway",
     "register_envs",
 ]
 
@@ -82,7 +93,7 @@ _SPECS: dict[str, dict[str, Any]] = {
     # highway-env is imported lazily: the entry points are strings, resolved by gym.make.
     ACC_HIGHWAY_ID: {"entry_point": "ncbf_gym.envs.highway:ACCHighwayEnv", "kwargs": {}},
     ACC_HIGHWAY_NCBF_ID: {
-        "entry_point": "ncbf_gym.envs.highway:make_filtered_acc_highway",
+        "entry_point": "ncbf_gym.registration:make_filtered_acc_highway",
         "kwargs": {"barrier": "ncbf", "guard": "braking"},
     },
 }
@@ -109,9 +120,6 @@ def make_filtered_acc(**kwargs: Any) -> gym.Env:
             ``time_solver`` and the filter's gains) to
             :class:`~ncbf_gym.wrappers.SafetyFilterWrapper`, which names any unknown one.
     """
-    from ncbf_gym.envs.acc import ACCEnv
-    from ncbf_gym.errors import ConfigError
-    from ncbf_gym.wrappers import WRAPPER_OPTIONS, FilteredEnv, SafetyFilterWrapper
 
     unknown = sorted(set(kwargs) - set(ACC_ENV_KWARGS) - set(WRAPPER_OPTIONS))
     if unknown:
@@ -133,9 +141,6 @@ def make_filtered_acc_vector(
         max_episode_steps: Truncation of each episode [steps].
         **kwargs: As for :func:`make_filtered_acc` (``log_path`` is not available here).
     """
-    from ncbf_gym.envs.vector import ACCVectorEnv
-    from ncbf_gym.errors import ConfigError
-    from ncbf_gym.wrappers import WRAPPER_OPTIONS, VectorSafetyFilterWrapper
 
     valid = [*ACC_ENV_KWARGS, *(k for k in WRAPPER_OPTIONS if k != "log_path")]
     unknown = sorted(set(kwargs) - set(valid))
@@ -149,7 +154,37 @@ def make_filtered_acc_vector(
     return VectorSafetyFilterWrapper(venv, **kwargs)
 
 
+def make_filtered_acc_highway(**kwargs: Any) -> gym.Env:
+    """Entry point of ``ncbf_gym/ACCHighway-NCBF-v0``: the filtered
+    :class:`~ncbf_gym.envs.highway.ACCHighwayEnv` (highway-env imported here, lazily).
+
+    ``FilteredEnv(SafetyFilterWrapper(ACCHighwayEnv(...), ...))``, as the pre-filtered ACC
+    ids; the wrapper's defaults are the NCBF and the braking guard.
+
+    Args:
+        **kwargs: The wrapper's options (:data:`ncbf_gym.wrappers.WRAPPER_OPTIONS`:
+            ``barrier``, ``guard``, ``clf``, ``solver``, ...) go to
+            :class:`~ncbf_gym.wrappers.SafetyFilterWrapper`; ``config``, ``render_mode`` and
+            config keys go to ``ACCHighwayEnv``.
+
+    Raises:
+        ConfigError: An unknown keyword (the message lists the valid ones).
+    """
+    from ncbf_gym.envs.highway import ACCHighwayEnv  # optional: highway-env
+
+    env_keys = ("config", "render_mode", *ACCHighwayEnv.default_config())
+    unknown = sorted(set(kwargs) - set(env_keys) - set(WRAPPER_OPTIONS))
+    if unknown:
+        raise ConfigError(
+            f"unknown keyword argument(s) {unknown} of ncbf_gym/ACCHighway-NCBF-v0; valid ones "
+            f"are {[*WRAPPER_OPTIONS, 'config', 'render_mode', *sorted(env_keys[2:])]}"
+        )
+    wrapper_kwargs = {k: kwargs.pop(k) for k in WRAPPER_OPTIONS if k in kwargs}
+    return FilteredEnv(SafetyFilterWrapper(ACCHighwayEnv(**kwargs), **wrapper_kwargs))
+
+
 make_filtered_acc.metadata = {"render_modes": ["rgb_array"], "render_fps": 10}
+make_filtered_acc_highway.metadata = make_filtered_acc.metadata
 
 
 def register_envs() -> None:

@@ -56,7 +56,6 @@ __all__ = [
     "IDMLead",
     "LEAD_TYPES",
     "OBSERVATION_TYPES",
-    "make_filtered_acc_highway",
 ]
 
 IDM_LEAD = "idm"
@@ -886,32 +885,3 @@ def _headless_video_driver() -> None:
 
 
 # ---------------------------------------------------------------------- pre-filtered id
-def make_filtered_acc_highway(**kwargs: Any) -> gym.Env:
-    """Entry point of ``ncbf_gym/ACCHighway-NCBF-v0``: the filtered :class:`ACCHighwayEnv`.
-
-    ``FilteredEnv(SafetyFilterWrapper(ACCHighwayEnv(...), ...))``, as the pre-filtered ACC
-    ids; the wrapper's defaults are the NCBF and the braking guard.
-
-    Args:
-        **kwargs: The wrapper's options (:data:`ncbf_gym.wrappers.WRAPPER_OPTIONS`:
-            ``barrier``, ``guard``, ``clf``, ``solver``, ...) go to
-            :class:`~ncbf_gym.wrappers.SafetyFilterWrapper`; ``config``, ``render_mode`` and
-            config keys go to :class:`ACCHighwayEnv`.
-
-    Raises:
-        ConfigError: An unknown keyword (the message lists the valid ones).
-    """
-    from ncbf_gym.wrappers import WRAPPER_OPTIONS, FilteredEnv, SafetyFilterWrapper
-
-    env_keys = ("config", "render_mode", *ACCHighwayEnv.default_config())
-    unknown = sorted(set(kwargs) - set(env_keys) - set(WRAPPER_OPTIONS))
-    if unknown:
-        raise ConfigError(
-            f"unknown keyword argument(s) {unknown} of ncbf_gym/ACCHighway-NCBF-v0; valid ones "
-            f"are {[*WRAPPER_OPTIONS, 'config', 'render_mode', *sorted(env_keys[2:])]}"
-        )
-    wrapper_kwargs = {k: kwargs.pop(k) for k in WRAPPER_OPTIONS if k in kwargs}
-    return FilteredEnv(SafetyFilterWrapper(ACCHighwayEnv(**kwargs), **wrapper_kwargs))
-
-
-make_filtered_acc_highway.metadata = dict(ACCHighwayEnv.metadata)

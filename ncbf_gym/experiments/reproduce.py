@@ -34,6 +34,7 @@ from ncbf_gym._validate import choice
 from ncbf_gym.core.barriers import BARRIERS
 from ncbf_gym.dynamics import DEFAULT_SUBSTEPS, step
 from ncbf_gym.errors import ConfigError
+from ncbf_gym.experiments import plots
 from ncbf_gym.filter import SafetyFilter
 from ncbf_gym.params import ACCParams
 
@@ -328,8 +329,6 @@ def write_results(
     paths["config"].write_text(yaml.safe_dump(config, sort_keys=False))
 
     if figures:
-        from ncbf_gym.experiments import plots
-
         paths.update(plots.reproduce_figures(experiment, out))
     for name, path in paths.items():
         logger.info("wrote %s: %s", name, path)

@@ -45,6 +45,7 @@ import numpy as np
 import yaml
 
 from ncbf_gym import __version__
+from ncbf_gym.agents.ppo import train_ppo
 from ncbf_gym.errors import ConfigError
 from ncbf_gym.experiments.config import (
     check_bool,
@@ -55,6 +56,7 @@ from ncbf_gym.experiments.config import (
     config_path,
     load_yaml,
 )
+from ncbf_gym.experiments.distributed import DEFAULT_MAX_RETRIES, check_backend, run_tasks
 from ncbf_gym.experiments.presets import FILTERS, wrap_filter
 from ncbf_gym.filter import record
 from ncbf_gym.lead import LEAD_PROFILES
@@ -476,8 +478,6 @@ def train(config: PPOConfig, out: str | Path, *, progress: bool | None = None) -
     from stable_baselines3.common.monitor import Monitor
     from stable_baselines3.common.vec_env import DummyVecEnv
 
-    from ncbf_gym.agents.ppo import train_ppo
-
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     torch.set_num_threads(1)  # a 64x64 MLP: one thread is as fast, and deterministic
@@ -720,8 +720,6 @@ def train_seeds(
         ConfigError: Bad seeds, an unknown backend, an address without ``backend="ray"``,
             or Ray asked for but not installed.
     """
-    from ncbf_gym.experiments.distributed import DEFAULT_MAX_RETRIES, check_backend
-
     check_backend(backend, address)
     seed_list = _seeds(config, seeds)
     out = Path(out)
@@ -733,8 +731,6 @@ def train_seeds(
     logger.info("training %d seed(s) %s, backend %s", len(seed_list), list(seed_list), backend)
     t0 = time.perf_counter()
     if backend == "ray":
-        from ncbf_gym.experiments.distributed import run_tasks
-
         retries = DEFAULT_MAX_RETRIES if max_retries is None else max_retries
         run = run_tasks(
             _train_task,
