@@ -44,7 +44,7 @@ MAY_IMPORT = {
     "lead": {"foundation"},
     "kernel": {"foundation", "kernel"},
     "record": {"foundation"},
-    "filter": {"foundation", "kernel", "filter", "record"},
+    "filter": {"foundation", "kernel", "filter"},
     "task": {"foundation", "lead", "kernel"},
     "envs": {"foundation", "lead", "kernel", "task", "envs"},
     "wrappers": {"foundation", "filter", "record"},
