@@ -13,6 +13,7 @@ rest while the traction force does not exceed the Coulomb friction ``r0``
 
 from __future__ import annotations
 
+import math
 from typing import NamedTuple
 
 import numpy as np
@@ -32,6 +33,7 @@ __all__ = [
     "step_many",
     "step_many_threads",
     "THREADS_FROM",
+    "valid_states",
 ]
 
 THREADS_FROM = 4096
@@ -212,3 +214,13 @@ def step_many_threads(v, u, dt, substeps, m, v_out, dist_out) -> None:
     n = v.size
     for c in prange((n + CHUNK - 1) // CHUNK):
         _periods(v, u, dt, substeps, m, v_out, dist_out, c * CHUNK, min(n, (c + 1) * CHUNK))
+
+
+@njit(cache=True)
+def valid_states(v, z, v_lead, u) -> bool:
+    """Whether the flat arrays hold finite states and inputs with speeds ``v, v_lead >= 0``
+    (one pass; the caller names what is wrong when they do not)."""
+    for i in range(v.size):
+        if not (v[i] >= 0.0 and v_lead[i] >= 0.0 and math.isfinite(v[i] + z[i] + v_lead[i] + u[i])):
+            return False
+    return True

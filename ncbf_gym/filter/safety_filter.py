@@ -37,7 +37,7 @@ from ncbf_gym.core import qp as kernel
 from ncbf_gym.core.barriers import BARRIERS, GUARDS, get_barrier, get_guard
 from ncbf_gym.core.barriers.braking import BRAKING
 from ncbf_gym.core.compiled import entry_point
-from ncbf_gym.core.model import THREADS_FROM, model_of
+from ncbf_gym.core.model import THREADS_FROM, model_of, valid_states
 from ncbf_gym.dynamics import resistance
 from ncbf_gym.errors import ConfigError, SolverError
 from ncbf_gym.filter.backends import (
@@ -58,6 +58,8 @@ ON_FAILURE = ("analytic", "raise")
 _FLOATS = frozenset({float, int, np.float64})
 """Argument types of the scalar path (any other type takes the batched path)."""
 _LABELS = np.array(kernel.LABELS, dtype=object)
+_VALID = entry_point(valid_states, *(np.zeros(1),) * 4)
+""":func:`~ncbf_gym.core.model.valid_states` on flat float64 arrays, without dispatch."""
 _STATUS = np.array(["infeasible", "optimal"], dtype=object)
 
 ScalarSolution = tuple[float, bool, float, float, float, str]
@@ -363,21 +365,24 @@ class SafetyFilter:
         """
         try:
             arrays = [np.asarray(x, dtype=np.float64) for x in (v, z, v_lead, u_ref)]
-            ok = all(np.isfinite(a).all() for a in arrays)
-            ok = ok and arrays[0].min(initial=0.0) >= 0.0 and arrays[2].min(initial=0.0) >= 0.0
         except (TypeError, ValueError):
-            ok = False
-        if not ok:  # name what is wrong
-            arrays = [
-                nonnegative_array("v", v),
-                finite_array("z", z),
-                nonnegative_array("v_lead", v_lead),
-                finite_array("u_ref", u_ref),
+            arrays = None
+        shape = arrays[0].shape if arrays is not None else None
+        if arrays is not None and all(a.shape == shape for a in arrays):
+            flat = [
+                a.reshape(-1) if a.flags.c_contiguous and a.flags.writeable else a.flatten()
+                for a in arrays
             ]
+            if _VALID(*flat):  # the common case: one shape, valid
+                return (*flat, shape)
+        arrays = [  # these name what is wrong
+            nonnegative_array("v", v),
+            finite_array("z", z),
+            nonnegative_array("v_lead", v_lead),
+            finite_array("u_ref", u_ref),
+        ]
+        arrays = broadcast(v=arrays[0], z=arrays[1], v_lead=arrays[2], u_ref=arrays[3])
         shape = arrays[0].shape
-        if any(a.shape != shape for a in arrays):
-            arrays = broadcast(v=arrays[0], z=arrays[1], v_lead=arrays[2], u_ref=arrays[3])
-            shape = arrays[0].shape
         flat = [
             a.reshape(-1) if a.flags.c_contiguous and a.flags.writeable else a.flatten()
             for a in arrays
