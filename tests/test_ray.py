@@ -19,6 +19,7 @@ import ray  # the test extra installs it: a missing Ray fails here, it is not sk
 import yaml
 
 import ncbf_gym.experiments.benchmark as benchmark
+import ncbf_gym.experiments.benchmark.run as benchmark_run
 from ncbf_gym import ConfigError
 from ncbf_gym.cli import EXIT_FAILED_TASKS, main
 from ncbf_gym.experiments.config import config_path
@@ -54,7 +55,7 @@ def _key(row: dict[str, str]) -> tuple[str, str, str, int]:
 
 
 def _flaky(log_dir: Path, failures: int, mode: str = "raise"):
-    """A stand-in for ``benchmark._run_task`` whose TARGET task fails its first ``failures``
+    """A stand-in for ``benchmark.run._run_task`` whose TARGET task fails its first ``failures``
     attempts (raises, or kills its worker process); every attempt leaves a file in
     ``log_dir``. A closure, so Ray pickles it by value and ships it to the workers."""
 
@@ -185,7 +186,7 @@ def test_quick_grid_on_ray_equals_the_local_backend(ray_cluster, tmp_path, capsy
 def test_a_failed_task_is_retried(ray_cluster, small_local, tmp_path, monkeypatch, mode):
     log_dir = tmp_path / "attempts"
     log_dir.mkdir()
-    monkeypatch.setattr(benchmark, "_run_task", _flaky(log_dir, failures=1, mode=mode))
+    monkeypatch.setattr(benchmark_run, "_run_task", _flaky(log_dir, failures=1, mode=mode))
     config = benchmark.load_benchmark_config(quick=True).select(
         agents=["idm", "random"], filters=["none", "ncbf"], scenarios=["paper", "brake"], seeds=2
     )
@@ -205,7 +206,7 @@ def test_a_permanent_failure_is_reported_and_every_other_row_kept(
 ):
     log_dir = tmp_path / "attempts"
     log_dir.mkdir()
-    monkeypatch.setattr(benchmark, "_run_task", _flaky(log_dir, failures=10**6))
+    monkeypatch.setattr(benchmark_run, "_run_task", _flaky(log_dir, failures=10**6))
     out = tmp_path / "out"
     code = main(["benchmark", *SMALL, "--backend", "ray", "--out", str(out)])
     assert code == EXIT_FAILED_TASKS == 1

@@ -363,8 +363,9 @@ def test_strict_consumers_raise_the_clear_error_on_an_unfiltered_env(monkeypatch
     """The benchmark reads the record of every filtered cell: behind an env that lost its
     filter, it raises the clear error instead of counting zero interventions."""
     from ncbf_gym.experiments import benchmark
+    from ncbf_gym.experiments.benchmark import run
 
-    monkeypatch.setattr(benchmark, "wrap_filter", lambda env, name, **kw: env)
+    monkeypatch.setattr(run, "wrap_filter", lambda env, name, **kw: env)
     grid = benchmark.load_benchmark_config(quick=True)
     cell = next(c for c in grid.cells() if c.filter != "none")
     with pytest.raises(MissingRecordError, match="not wrapped by a safety filter"):
