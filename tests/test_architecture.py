@@ -67,6 +67,9 @@ NO_THIRD_PARTY = {
 LAZY_OK = {"ncbf_gym.cli", "ncbf_gym.registration"}
 """Modules that may import the package's modules inside functions: the command line
 (one experiment per subcommand) and the registration (highway-env is optional)."""
+HEAVY = {"ncbf_gym.agents.ppo", "ncbf_gym.experiments.plots"}
+"""Modules that import optional or heavy third-party packages at their top (torch and
+stable-baselines3; matplotlib): any module may import them inside a function."""
 
 
 def part_of(module: str) -> str:
@@ -126,7 +129,11 @@ def test_each_part_imports_only_the_parts_below_it(module):
 def test_the_package_imports_itself_at_module_top(module):
     if module in LAZY_OK:
         return
-    late = [n for n, at_top in imports(MODULES[module]) if n.startswith("ncbf_gym") and not at_top]
+    late = [
+        n
+        for n, at_top in imports(MODULES[module])
+        if n.startswith("ncbf_gym") and not at_top and n not in HEAVY
+    ]
     assert not late, f"{module} imports {late} inside functions"
 
 
