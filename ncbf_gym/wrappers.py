@@ -69,6 +69,13 @@ WRAPPER_OPTIONS = ("barrier", "guard", "clf", "solver", "log_path", "time_solver
 """Every keyword argument of :class:`SafetyFilterWrapper` after ``env``."""
 
 
+def _check_options(owner: str, filter_options: dict, valid: tuple[str, ...]) -> None:
+    """A ``ConfigError`` naming the unknown ones of ``filter_options`` and the valid ones."""
+    unknown = sorted(set(filter_options) - set(_FILTER_OPTIONS))
+    if unknown:
+        raise ConfigError(f"unknown {owner} option(s) {unknown}; valid ones are {list(valid)}")
+
+
 def _fit(owner: str, unwrapped: Any, space: Any) -> tuple[ACCParams, float, float]:
     """The env's ``ACCParams`` and its action bounds, or a ``ConfigError`` saying why not."""
     params = getattr(unwrapped, "params", None)
@@ -154,12 +161,7 @@ class SafetyFilterWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
                 f"(v, z, v_lead); {name} has none (use ncbf_gym.envs.ACCEnv or add it)"
             )
         params, lo, hi = _fit("SafetyFilterWrapper", unwrapped, env.action_space)
-        unknown = sorted(set(filter_options) - set(_FILTER_OPTIONS))
-        if unknown:
-            raise ConfigError(
-                f"unknown SafetyFilterWrapper option(s) {unknown}; valid ones are "
-                f"{list(WRAPPER_OPTIONS)}"
-            )
+        _check_options("SafetyFilterWrapper", filter_options, WRAPPER_OPTIONS)
         self.params = params
         self._config = {
             "barrier": barrier,
@@ -418,12 +420,8 @@ class VectorSafetyFilterWrapper(gym.vector.VectorWrapper):
                     f"{attr}; {name} has none (use ncbf_gym.envs.vector.ACCVectorEnv)"
                 )
         params, lo, hi = _fit("VectorSafetyFilterWrapper", unwrapped, env.single_action_space)
-        unknown = sorted(set(filter_options) - set(_FILTER_OPTIONS))
-        if unknown:
-            raise ConfigError(
-                f"unknown VectorSafetyFilterWrapper option(s) {unknown}; valid ones are "
-                f"{[k for k in WRAPPER_OPTIONS if k != 'log_path']}"
-            )
+        valid = tuple(k for k in WRAPPER_OPTIONS if k != "log_path")
+        _check_options("VectorSafetyFilterWrapper", filter_options, valid)
         self.params = params
         self.safety_filter = SafetyFilter(
             barrier=barrier, guard=guard, clf=clf, solver=solver, params=params, **filter_options

@@ -659,11 +659,17 @@ def markdown(result: dict) -> str:
     return "\n".join(lines) + "\n"
 
 
-def write_bench(result: dict, out: Path) -> dict[str, Path]:
-    """Write ``bench.json`` and ``bench.md`` into ``out``."""
+def write_json_markdown(out: Path, stem: str, data: Any, text: str) -> dict[str, Path]:
+    """Write ``data`` as ``<stem>.json`` and ``text`` as ``<stem>.md`` into ``out``
+    (created if needed)."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    paths = {"json": out / "bench.json", "markdown": out / "bench.md"}
-    paths["json"].write_text(json.dumps(result, indent=2) + "\n")
-    paths["markdown"].write_text(markdown(result))
+    paths = {"json": out / f"{stem}.json", "markdown": out / f"{stem}.md"}
+    paths["json"].write_text(json.dumps(data, indent=2) + "\n")
+    paths["markdown"].write_text(text)
     return paths
+
+
+def write_bench(result: dict, out: Path) -> dict[str, Path]:
+    """Write ``bench.json`` and ``bench.md`` into ``out``."""
+    return write_json_markdown(out, "bench", result, markdown(result))

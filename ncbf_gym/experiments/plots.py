@@ -55,6 +55,16 @@ _BARRIER_LABEL = {
 }
 
 
+def _start_end_legend(ax) -> None:
+    """The axes' legend with markers for a trajectory's start (o) and end (s)."""
+    handles, _ = ax.get_legend_handles_labels()
+    handles += [
+        Line2D([], [], marker="o", ls="", color="gray", label="t = 0"),
+        Line2D([], [], marker="s", ls="", color="gray", label="t = end"),
+    ]
+    ax.legend(handles=handles, fontsize=7)
+
+
 def _colors(n: int) -> list:
     cmap = matplotlib.colormaps["viridis"]
     return [cmap(x) for x in np.linspace(0.0, 0.9, max(n, 1))]
@@ -220,12 +230,7 @@ def fig_input_theta(runs: Mapping[str, Run], params: ACCParams, path: str | Path
         ax.axvline(0.0, color="r", ls="--", lw=0.9, label=r"$\theta = 0$ ($z = a_0$)")
         for limit in (params.u_min, params.u_max):
             ax.axhline(limit, color="k", ls=":", lw=0.9)
-        handles, _ = ax.get_legend_handles_labels()
-        handles += [
-            Line2D([], [], marker="o", ls="", color="gray", label="t = 0"),
-            Line2D([], [], marker="s", ls="", color="gray", label="t = end"),
-        ]
-        ax.legend(handles=handles, fontsize=7)
+        _start_end_legend(ax)
         ax.set(
             title=f"{_TITLES.get(name, name)}: input against safety margin",
             xlabel=r"$\theta = z - a_0$ [m]",
@@ -254,12 +259,7 @@ def fig_gap_speed(runs: Mapping[str, Run], params: ACCParams, path: str | Path) 
             ax.plot(run.v[-1, j], run.z[-1, j], "s", color=color, ms=4)
         ax.axhline(params.a0, color="r", ls="--", lw=0.9, label=f"$a_0$ = {params.a0:g} m")
         ax.axvline(params.vf, color="k", ls="--", lw=0.9, label=f"$v_f$ = {params.vf:g} m/s")
-        handles, _ = ax.get_legend_handles_labels()
-        handles += [
-            Line2D([], [], marker="o", ls="", color="gray", label="t = 0"),
-            Line2D([], [], marker="s", ls="", color="gray", label="t = end"),
-        ]
-        ax.legend(handles=handles, fontsize=7)
+        _start_end_legend(ax)
         ax.set(
             title=f"{_TITLES.get(name, name)}: gap against speed",
             xlabel="v [m/s]",

@@ -30,7 +30,6 @@ there is reported, not hidden.
 
 from __future__ import annotations
 
-import json
 import logging
 import math
 import time
@@ -42,6 +41,7 @@ import numpy as np
 from ncbf_gym import barriers, dynamics
 from ncbf_gym.envs.vector import ACCVectorEnv
 from ncbf_gym.errors import ConfigError
+from ncbf_gym.experiments.bench import write_json_markdown
 from ncbf_gym.filter import record
 from ncbf_gym.lead import (
     LEAD_MAX_DECEL,
@@ -531,9 +531,4 @@ def soak_markdown(results: list[dict[str, Any]]) -> str:
 
 def write_soak(results: list[dict[str, Any]], out: Path) -> dict[str, Path]:
     """Write ``soak.json`` and ``soak.md`` into ``out``."""
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
-    paths = {"json": out / "soak.json", "markdown": out / "soak.md"}
-    paths["json"].write_text(json.dumps(results, indent=2) + "\n")
-    paths["markdown"].write_text(soak_markdown(results))
-    return paths
+    return write_json_markdown(out, "soak", results, soak_markdown(results))
