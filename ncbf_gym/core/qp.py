@@ -95,7 +95,8 @@ ROW_FIELDS = (
     "barrier",
     "guard",
 )
-"""The fields of :func:`rows`, in order (the columns of :func:`rows_many`)."""
+"""The fields of :func:`rows`, in order (the first rows of the ``rows_many`` output of
+:func:`kernels`)."""
 
 
 @njit(cache=True)
@@ -113,7 +114,7 @@ def rows(spec, m, v, z, v_lead, u_ref, barrier, guard):
     Returns:
         ``(a_ref, input_lo, input_hi, speed_lo, speed_hi, barrier_c, barrier_b, guard_c,
         guard_b, clf_w, clf_e, barrier, guard)``: accelerations in m/s^2, the safety rows'
-        ``c`` [unit of h per m/s] and ``b`` [unit of h per s], the CLF's ``w`` [m/s] and
+        ``c`` [unit of h per s per (m/s^2)] and ``b`` [unit of h per s], the CLF's ``w`` [m/s] and
         ``e`` [m^2/s^3] (0 without the CLF), and the two functions' values.
     """
     fr_a = resistance(v, m) / m.M
