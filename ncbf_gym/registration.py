@@ -33,6 +33,7 @@ environment; ``unwrapped.acc_state``, ``params`` and ``lead`` are the ``ACCEnv``
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from typing import Any
 
 import gymnasium as gym
@@ -106,6 +107,23 @@ ACC_ENV_KWARGS = ("v0", "z0", "lead", "params", "render_mode")
 """The ``gym.make`` keyword arguments of a pre-filtered id that go to ``ACCEnv``."""
 
 
+def _split(
+    kwargs: dict[str, Any], env_keys: Sequence[str], valid: Sequence[str], where: str
+) -> tuple[dict[str, Any], dict[str, Any]]:
+    """``kwargs`` as ``(env's, wrapper's)``: the keys of ``env_keys`` and the rest.
+
+    Raises:
+        ConfigError: A key outside ``valid``, named with the valid ones.
+    """
+    unknown = sorted(set(kwargs) - set(valid))
+    if unknown:
+        raise ConfigError(
+            f"unknown keyword argument(s) {unknown} of {where}; valid ones are {list(valid)}"
+        )
+    env_kwargs = {k: v for k, v in kwargs.items() if k in env_keys}
+    return env_kwargs, {k: v for k, v in kwargs.items() if k not in env_keys}
+
+
 def make_filtered_acc(**kwargs: Any) -> gym.Env:
     """Entry point of the pre-filtered ids: ``FilteredEnv(SafetyFilterWrapper(ACCEnv(...)))``.
 
@@ -121,14 +139,9 @@ def make_filtered_acc(**kwargs: Any) -> gym.Env:
             :class:`~ncbf_gym.wrappers.SafetyFilterWrapper`, which names any unknown one.
     """
 
-    unknown = sorted(set(kwargs) - set(ACC_ENV_KWARGS) - set(WRAPPER_OPTIONS))
-    if unknown:
-        raise ConfigError(
-            f"unknown keyword argument(s) {unknown} of a pre-filtered ACC id; valid ones are "
-            f"{[*ACC_ENV_KWARGS, *WRAPPER_OPTIONS]}"
-        )
-    env_kwargs = {k: kwargs.pop(k) for k in ACC_ENV_KWARGS if k in kwargs}
-    return FilteredEnv(SafetyFilterWrapper(ACCEnv(**env_kwargs), **kwargs))
+    valid = [*ACC_ENV_KWARGS, *WRAPPER_OPTIONS]
+    env_kwargs, wrapper_kwargs = _split(kwargs, ACC_ENV_KWARGS, valid, "a pre-filtered ACC id")
+    return FilteredEnv(SafetyFilterWrapper(ACCEnv(**env_kwargs), **wrapper_kwargs))
 
 
 def make_filtered_acc_vector(
@@ -143,13 +156,7 @@ def make_filtered_acc_vector(
     """
 
     valid = [*ACC_ENV_KWARGS, *(k for k in WRAPPER_OPTIONS if k != "log_path")]
-    unknown = sorted(set(kwargs) - set(valid))
-    if unknown:
-        raise ConfigError(
-            f"unknown keyword argument(s) {unknown} of a pre-filtered ACC vector env; valid "
-            f"ones are {valid}"
-        )
-    env_kwargs = {k: kwargs.pop(k) for k in ACC_ENV_KWARGS if k in kwargs}
+    env_kwargs, kwargs = _split(kwargs, ACC_ENV_KWARGS, valid, "a pre-filtered ACC vector env")
     venv = ACCVectorEnv(num_envs, max_episode_steps=max_episode_steps, **env_kwargs)
     return VectorSafetyFilterWrapper(venv, **kwargs)
 
@@ -173,14 +180,9 @@ def make_filtered_acc_highway(**kwargs: Any) -> gym.Env:
     from ncbf_gym.envs.highway import ACCHighwayEnv  # optional: highway-env
 
     env_keys = ("config", "render_mode", *ACCHighwayEnv.default_config())
-    unknown = sorted(set(kwargs) - set(env_keys) - set(WRAPPER_OPTIONS))
-    if unknown:
-        raise ConfigError(
-            f"unknown keyword argument(s) {unknown} of ncbf_gym/ACCHighway-NCBF-v0; valid ones "
-            f"are {[*WRAPPER_OPTIONS, 'config', 'render_mode', *sorted(env_keys[2:])]}"
-        )
-    wrapper_kwargs = {k: kwargs.pop(k) for k in WRAPPER_OPTIONS if k in kwargs}
-    return FilteredEnv(SafetyFilterWrapper(ACCHighwayEnv(**kwargs), **wrapper_kwargs))
+    valid = [*WRAPPER_OPTIONS, "config", "render_mode", *sorted(env_keys[2:])]
+    env_kwargs, wrapper_kwargs = _split(kwargs, env_keys, valid, "ncbf_gym/ACCHighway-NCBF-v0")
+    return FilteredEnv(SafetyFilterWrapper(ACCHighwayEnv(**env_kwargs), **wrapper_kwargs))
 
 
 make_filtered_acc.metadata = {"render_modes": ["rgb_array"], "render_fps": 10}

@@ -103,26 +103,6 @@ class FilterResult:
     solve_time: np.ndarray | float
 
     @classmethod
-    def of_solutions(
-        cls, solutions: list[ScalarSolution], u_ref: np.ndarray, solve_time: float = 0.0
-    ) -> FilterResult:
-        """The result of the exact solutions of the reference inputs ``u_ref`` [N] (a
-        1-D array, one solution each), with ``solve_time`` [s] per state."""
-        u, feasible, slack, barrier, guard, active = (
-            np.array(c) for c in zip(*solutions, strict=True)
-        )
-        return cls._of(
-            u,
-            feasible,
-            slack,
-            barrier,
-            guard,
-            active.astype(object),
-            u_ref,
-            np.full(u_ref.shape, solve_time),
-        )
-
-    @classmethod
     def _of(
         cls,
         u,
