@@ -4,14 +4,13 @@ State ``(v, z)``: ego speed v [m/s] and bumper gap z [m]; input u: traction forc
 
     v' = (u - Fr(v)) / M,    z' = v_lead - v,    Fr(v) = r0 sgn(v) + r1 v + r2 v^2
 
-:func:`step` integrates one zero-order-hold period with classical RK4 on ``substeps``
-equal substeps (the compiled :func:`ncbf_gym.core.model.rk4_period`). With the default 10
-substeps the error against a tight adaptive integrator is below 1e-9 m and 1e-10 m/s
-per 0.1 s step, and below 1e-8 m on a step that brakes to a halt inside the period (the
-stop-time rule; measured 1.9e-9 m) (``tests/test_dynamics.py``). The ego cannot
-reverse: when braking would drive ``v`` below 0 inside a substep, the car stops at the
-time the substep's own deceleration gives and stays at rest while the traction force
-does not exceed the Coulomb friction ``r0``.
+:func:`step` is one zero-order-hold period, solved in closed form (the compiled
+:func:`ncbf_gym.core.flow.zoh_flow`: the speed equation with the input held is a Riccati
+equation with constant coefficients). Against a tight adaptive integrator it agrees to
+rounding, far below 1e-9 m and 1e-10 m/s per 0.1 s step, stops inside the period
+included (``tests/test_dynamics.py``). The ego cannot reverse: a braking car stops at the
+exact stop time and stays at rest while the traction force does not exceed the Coulomb
+friction ``r0``.
 """
 
 from __future__ import annotations
@@ -25,14 +24,11 @@ from ncbf_gym.core.compiled import entry_point
 from ncbf_gym.errors import InputError
 from ncbf_gym.params import ACCParams
 
-__all__ = ["resistance", "drift", "input_gain", "step", "DEFAULT_SUBSTEPS"]
-
-DEFAULT_SUBSTEPS = 10
-"""RK4 substeps per control period (10 per 0.1 s, as the reference implementation)."""
+__all__ = ["resistance", "drift", "input_gain", "step"]
 
 _FLOATS = frozenset({float, int, np.float64})
-_PERIOD = entry_point(kernel.rk4_period, 1.0, 1.0, 0.1, 10, kernel.model_of(ACCParams()))
-""":func:`ncbf_gym.core.model.rk4_period` on floats, without dispatch."""
+_PERIOD = entry_point(kernel.period, 1.0, 1.0, 0.1, kernel.model_of(ACCParams()))
+""":func:`ncbf_gym.core.model.period` on floats, without dispatch."""
 _RESISTANCE = entry_point(kernel.resistance, 1.0, kernel.model_of(ACCParams()))
 """:func:`ncbf_gym.core.model.resistance` on a float, without dispatch."""
 
@@ -92,7 +88,6 @@ def step(
     params: ACCParams,
     *,
     dt: float | None = None,
-    substeps: int = DEFAULT_SUBSTEPS,
     lead_distance: np.ndarray | float | None = None,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Integrate one zero-order-hold period of the ego and the gap.
@@ -104,7 +99,6 @@ def step(
         u: Traction force(s) held over the period [N].
         params: Model parameters.
         dt: Period [s]; default ``params.dt``.
-        substeps: RK4 substeps per period (>= 1).
         lead_distance: Distance the lead travels over the period [m]; default
             ``v_lead * dt`` (a lead at constant speed). A time-varying lead passes its own.
 
@@ -115,14 +109,11 @@ def step(
 
     Raises:
         InputError: A NaN or infinite ``v``, ``z``, ``v_lead``, ``u`` or ``lead_distance``
-            (the message names it), a bad ``dt`` or ``substeps``.
+            (the message names it), a bad ``dt``.
     """
     dt = params.dt if dt is None else float(dt)
     if not (np.isfinite(dt) and dt > 0):
         raise InputError(f"dt={dt!r} is invalid: expected a finite period > 0 [s]")
-    if isinstance(substeps, bool) or not isinstance(substeps, (int, np.integer)) or substeps < 1:
-        raise InputError(f"substeps={substeps!r} is invalid: expected an integer >= 1")
-    substeps = int(substeps)
     m = kernel.model_of(params)
     if (
         type(v) in _FLOATS
@@ -134,7 +125,7 @@ def step(
         lead = v_lead * dt if lead_distance is None else lead_distance
         if not math.isfinite(v + z + u + lead):
             _not_finite(v, z, v_lead, u, lead)
-        v1, dist = _PERIOD(float(v), float(u), dt, substeps, m)
+        v1, dist = _PERIOD(float(v), float(u), dt, m)
         return v1, z + lead - dist, dist
     v, z, v_lead, u = np.broadcast_arrays(
         *(np.asarray(a, dtype=np.float64) for a in (v, z, v_lead, u))
@@ -150,6 +141,6 @@ def step(
     v1 = np.empty_like(flat_v)
     dist = np.empty_like(flat_v)
     loop = kernel.step_many_threads if flat_v.size >= kernel.THREADS_FROM else kernel.step_many
-    loop(flat_v, flat_u, dt, substeps, m, v1, dist)
+    loop(flat_v, flat_u, dt, m, v1, dist)
     dist = dist.reshape(shape)
     return v1.reshape(shape), z + lead - dist, dist

@@ -1,10 +1,11 @@
-"""The RK4 zero-order hold against a tight adaptive integrator, and the stop at v = 0."""
+"""The exact zero-order-hold flow against a tight adaptive integrator and a quadrature of
+the stop, and the stop at v = 0."""
 
 import numpy as np
 import pytest
-from scipy.integrate import solve_ivp
+from scipy.integrate import quad, solve_ivp
 
-from ncbf_gym import InputError
+from ncbf_gym import ACCParams, InputError
 from ncbf_gym.dynamics import drift, input_gain, resistance, step
 
 
@@ -28,13 +29,19 @@ def _reference(v0, z0, v_lead, u, params, dt):
     return sol.y[0, -1], sol.y[1, -1]
 
 
-def test_rk4_error_against_dop853_is_below_1e9(params):
+def test_exact_flow_against_dop853_is_below_1e9(params):
     rng = np.random.default_rng(0)
-    n = 200
-    v = rng.uniform(2.0, 40.0, n)  # far enough from 0 that no step brakes to a halt
+    n = 300
+    v = rng.uniform(2.0, 55.0, n)  # far enough from 0 that no step brakes to a halt
     z = rng.uniform(0.0, 150.0, n)
     vl = rng.uniform(0.0, 40.0, n)
     u = rng.uniform(params.u_min, params.u_max, n)
+    # Around the sign change of the Riccati discriminant, u = r0 - r1^2/(4 r2) (-24.9 N),
+    # where the closed form turns from tanh to tan, and around u = r0 (no drive).
+    u_flip = params.r0 - params.r1**2 / (4 * params.r2)
+    u[:40] = u_flip + np.concatenate([np.linspace(-1e-6, 1e-6, 20), np.linspace(-1, 1, 20)])
+    u[40:50] = params.r0 + np.linspace(-1e-3, 1e-3, 10)
+    u[50:52] = (params.u_min, params.u_max)
     v1, z1, dist = step(v, z, vl, u, params)
     ref = np.array([_reference(*args, params, params.dt) for args in zip(v, z, vl, u, strict=True)])
     assert np.max(np.abs(v1 - ref[:, 0])) < 1e-10  # [m/s]
@@ -74,11 +81,28 @@ def _halting_steps(params, n=200):
 
 
 def test_braking_to_a_halt_against_dop853_with_a_stop_event(params):
-    """The stop inside a substep (at the time the substep's own deceleration gives) is an
-    approximation of the exact stop: within 1e-8 m of it (measured: 1.9e-9 m)."""
+    """The closed-form stop time and distance agree with the integrator's stop event
+    (measured: about 1e-12 m)."""
     v1, z1, ref = _halting_steps(params)
     assert np.all(v1 == 0.0)  # at rest, never reversing
-    assert np.max(np.abs(z1 - ref)) < 1e-8  # [m]
+    assert np.max(np.abs(z1 - ref)) < 1e-9  # [m]
+
+
+@pytest.mark.parametrize("r2", [0.25, 0.0])
+def test_stopping_distance_against_a_quadrature(r2):
+    """Braking to rest inside the period: the distance is ``int_0^v0 M w / (Fr(w) - u) dw``
+    (the speed as the variable of integration), by adaptive quadrature."""
+    p = ACCParams(r2=r2)
+    for v0 in (0.01, 0.1, 0.3, 0.39):
+        for u in (p.u_min, 0.7 * p.u_min, 0.99 * p.u_min):
+
+            def integrand(w, u=u):
+                return p.M * w / (p.r0 + p.r1 * w + p.r2 * w * w - u)
+
+            ref, _ = quad(integrand, 0.0, v0, epsabs=1e-15, epsrel=1e-13)
+            v1, _, dist = step(v0, 50.0, 0.0, u, p)
+            if v1 == 0.0:
+                assert abs(dist - ref) < 1e-12, (v0, u)
 
 
 def test_braking_to_a_halt_stops_at_zero_and_stays(params):
@@ -95,7 +119,7 @@ def test_braking_to_a_halt_stops_at_zero_and_stays(params):
 
 
 def test_pulling_away_from_rest_feels_coulomb_friction(params):
-    v, _, _ = step(0.0, 10.0, 0.0, 1000.0, params, substeps=1, dt=1e-3)
+    v, _, _ = step(0.0, 10.0, 0.0, 1000.0, params, dt=1e-3)
     # (u - r0)/M, not u/M: the 0.1 N friction is a 1e-4 relative effect, the viscous 1e-6.
     assert v == pytest.approx((1000.0 - params.r0) / params.M * 1e-3, rel=1e-5)
     assert abs(v - 1000.0 / params.M * 1e-3) > 5e-8
@@ -119,26 +143,24 @@ def test_batched_equals_elementwise(params):
             assert b[i] == s
 
 
-@pytest.mark.parametrize(
-    ("kwargs", "match"), [({"dt": -0.1}, "dt="), ({"substeps": 0}, "substeps=")]
-)
-def test_bad_integration_settings(params, kwargs, match):
-    with pytest.raises(InputError, match=match):
-        step(10.0, 50.0, 10.0, 0.0, params, **kwargs)
+@pytest.mark.parametrize("dt", [-0.1, 0.0, float("nan")])
+def test_bad_period(params, dt):
+    with pytest.raises(InputError, match="dt="):
+        step(10.0, 50.0, 10.0, 0.0, params, dt=dt)
 
 
 def test_scalar_path_equals_the_batched_path_bit_for_bit(params):
     rng = np.random.default_rng(7)
     n = 4000
     v = rng.uniform(0.0, 60.0, n)
-    v[:400] = rng.uniform(0.0, 0.5, 400)  # near rest: stops inside a substep, pulling away
+    v[:400] = rng.uniform(0.0, 0.5, 400)  # near rest: stops inside the period, pulling away
     v[:50] = 0.0
     z = rng.uniform(-5.0, 200.0, n)
     vl = rng.uniform(0.0, 55.0, n)
     u = rng.uniform(params.u_min * 1.5, params.u_max * 1.5, n)
     u[:50:2] = params.r0 * rng.uniform(0.0, 2.0, 25)  # around static friction
     lead = np.where(rng.random(n) < 0.5, np.nan, rng.uniform(0.0, 5.5, n))
-    for substeps in (1, 10):
+    for dt in (0.01, 0.1):
         with_lead = ~np.isnan(lead)
         bv, bz, bd = step(
             v,
@@ -146,16 +168,16 @@ def test_scalar_path_equals_the_batched_path_bit_for_bit(params):
             vl,
             u,
             params,
-            substeps=substeps,
-            lead_distance=np.where(with_lead, lead, vl * params.dt),
+            dt=dt,
+            lead_distance=np.where(with_lead, lead, vl * dt),
         )
         stopped = 0
         for i in range(n):
             kw = {"lead_distance": float(lead[i])} if with_lead[i] else {}
             sv, sz, sd = step(
-                float(v[i]), float(z[i]), float(vl[i]), float(u[i]), params, substeps=substeps, **kw
+                float(v[i]), float(z[i]), float(vl[i]), float(u[i]), params, dt=dt, **kw
             )
             assert type(sv) is float and type(sz) is float
             assert (sv, sz, sd) == (bv[i], bz[i], bd[i]), i
             stopped += sv == 0.0
-        assert stopped > 50  # the sample covers braking to a halt and staying at rest
+        assert stopped > 20  # the sample covers braking to a halt and staying at rest

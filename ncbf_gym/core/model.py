@@ -4,9 +4,8 @@ State ``(v, z)``: ego speed v [m/s] and bumper gap z [m]; input u: traction forc
 
     v' = (u - Fr(v)) / M,    z' = v_lead - v,    Fr(v) = r0 sgn(v) + r1 v + r2 v^2
 
-:func:`rk4_period` integrates one zero-order-hold period with classical RK4 on equal
-substeps. The ego cannot reverse: when braking would drive ``v`` below 0 inside a
-substep, the car stops at the time the substep's own deceleration gives and stays at
+:func:`period` is one zero-order-hold period, solved exactly
+(:mod:`ncbf_gym.core.flow`). The ego cannot reverse: a braking car stops and stays at
 rest while the traction force does not exceed the Coulomb friction ``r0``
 (docs/design.md, "One control period").
 """
@@ -19,6 +18,7 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit, prange
 
+from ncbf_gym.core.flow import zoh_flow
 from ncbf_gym.params import ACCParams
 
 __all__ = [
@@ -26,9 +26,7 @@ __all__ = [
     "model_of",
     "resistance",
     "drift",
-    "accel",
-    "rk4_substep",
-    "rk4_period",
+    "period",
     "resistance_many",
     "step_many",
     "step_many_threads",
@@ -116,64 +114,15 @@ def drift(v: float, v_lead: float, m: Model) -> tuple[float, float]:
 
 
 @njit(cache=True)
-def accel(v: float, u: float, m: Model) -> float:
-    """Ego acceleration [m/s^2] inside the integrator, the speed clamped at 0.
-
-    Coulomb friction ``r0`` acts whenever the car moves or pulls away (``u > r0``).
-    """
-    w = v if v > 0.0 else 0.0
-    coulomb = m.r0 if (w > 0.0 or u > m.r0) else 0.0
-    return (u - (coulomb + m.r1 * w + m.r2 * w * w)) / m.M
-
-
-@njit(cache=True)
-def rk4_substep(v: float, u: float, h: float, m: Model) -> tuple[float, float]:
-    """One classical RK4 substep of ``h`` [s] from speed ``v`` [m/s] under force ``u`` [N].
-
-    Returns:
-        ``(v_next, distance)`` [m/s, m]. A car at rest stays at rest while ``u <= r0``
-        (static friction); a car that would pass ``v = 0`` halts after ``v / |a|`` at the
-        substep's first-stage deceleration ``a``.
-    """
-    if v <= 0.0 and u <= m.r0:
-        return 0.0, 0.0
-    hh = 0.5 * h
-    h6 = h / 6.0
-    k1 = accel(v, u, m)
-    v2 = v + hh * k1
-    k2 = accel(v2, u, m)
-    v3 = v + hh * k2
-    k3 = accel(v3, u, m)
-    v4 = v + h * k3
-    k4 = accel(v4, u, m)
-    v_new = v + h6 * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
-    if v_new < 0.0:
-        t_stop = min(max(v / -min(k1, -1e-12), 0.0), h)
-        return 0.0, 0.5 * v * t_stop
-    return v_new, h6 * (v + 2.0 * v2 + 2.0 * v3 + v4)
-
-
-@njit(cache=True)
-def rk4_period(v: float, u: float, dt: float, substeps: int, m: Model) -> tuple[float, float]:
-    """One zero-order-hold period of ``dt`` [s] on ``substeps`` equal :func:`rk4_substep`.
-
-    Args:
-        v: Speed at the start [m/s].
-        u: Traction force held over the period [N].
-        dt: Period [s].
-        substeps: Equal RK4 substeps (>= 1).
-        m: Kernel constants.
+def period(v: float, u: float, dt: float, m: Model) -> tuple[float, float]:
+    """One zero-order-hold period of ``dt`` [s] from speed ``v`` [m/s] under the force
+    ``u`` [N] held: :func:`ncbf_gym.core.flow.zoh_flow`, the exact solution.
 
     Returns:
         ``(v_next, distance)``: the speed at the end [m/s] and the distance the ego
         travelled [m].
     """
-    h = dt / substeps
-    dist = 0.0
-    for _ in range(substeps):
-        v, d = rk4_substep(v, u, h, m)
-        dist += d
-    return v, dist
+    return zoh_flow(v, u, dt, m)
 
 
 @njit(cache=True)
@@ -184,24 +133,17 @@ def resistance_many(v: np.ndarray, m: Model, out: np.ndarray) -> None:
 
 
 @njit(cache=True)
-def _periods(v, u, dt, substeps, m, v_out, dist_out, lo, hi) -> None:
-    """:func:`rk4_period` of the states ``lo:hi``, substep by substep over all of them (the
-    states are independent, so the CPU overlaps them; the same operations per state)."""
-    h = dt / substeps
+def _periods(v, u, dt, m, v_out, dist_out, lo, hi) -> None:
+    """:func:`period` of the states ``lo:hi``."""
     for i in range(lo, hi):
-        v_out[i] = v[i]
-        dist_out[i] = 0.0
-    for _ in range(substeps):
-        for i in range(lo, hi):
-            v_out[i], d = rk4_substep(v_out[i], u[i], h, m)
-            dist_out[i] += d
+        v_out[i], dist_out[i] = zoh_flow(v[i], u[i], dt, m)
 
 
 @njit(cache=True)
-def step_many(v, u, dt, substeps, m, v_out, dist_out) -> None:
-    """:func:`rk4_period` of each state of the flat arrays ``v``, ``u`` [m/s, N], one
+def step_many(v, u, dt, m, v_out, dist_out) -> None:
+    """:func:`period` of each state of the flat arrays ``v``, ``u`` [m/s, N], one
     thread, into ``v_out`` [m/s] and ``dist_out`` [m]."""
-    _periods(v, u, dt, substeps, m, v_out, dist_out, 0, v.size)
+    _periods(v, u, dt, m, v_out, dist_out, 0, v.size)
 
 
 CHUNK = 1024
@@ -209,11 +151,11 @@ CHUNK = 1024
 
 
 @njit(cache=True, parallel=True)
-def step_many_threads(v, u, dt, substeps, m, v_out, dist_out) -> None:
+def step_many_threads(v, u, dt, m, v_out, dist_out) -> None:
     """:func:`step_many` on numba's threads, in chunks of :data:`CHUNK` states."""
     n = v.size
     for c in prange((n + CHUNK - 1) // CHUNK):
-        _periods(v, u, dt, substeps, m, v_out, dist_out, c * CHUNK, min(n, (c + 1) * CHUNK))
+        _periods(v, u, dt, m, v_out, dist_out, c * CHUNK, min(n, (c + 1) * CHUNK))
 
 
 @njit(cache=True)

@@ -68,7 +68,7 @@ class ACCEnv(ACCInterface, gym.Env):
     """Adaptive cruise control: the ego follows a lead vehicle on a straight lane.
 
     The longitudinal model of the paper (Yang et al., eqs. 25-26), integrated exactly as
-    :func:`ncbf_gym.dynamics.step` does (classical RK4, 10 substeps per 0.1 s zero-order-hold
+    :func:`ncbf_gym.dynamics.step` does (the exact flow over each 0.1 s zero-order-hold
     period; the ego never reverses, ``v >= 0``)::
 
         v' = (u - Fr(v)) / M,    z' = v_lead - v,    Fr(v) = r0 sgn(v) + r1 v + r2 v^2

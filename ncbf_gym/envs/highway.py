@@ -221,11 +221,9 @@ class ACCVehicle(Vehicle):
         heading: float = 0.0,
         speed: float = 0.0,
         params: ACCParams | None = None,
-        substeps: int = dynamics.DEFAULT_SUBSTEPS,
     ) -> None:
         super().__init__(road, position, heading, speed)
         self.params = ACCParams.coerce(params)
-        self.substeps = int(substeps)
         self.force = 0.0  # [N] traction force held until the next action
         self.step_distance = 0.0  # [m] distance travelled since the env's last reset of it
         self.action = {"steering": 0.0, "acceleration": 0.0, "force": 0.0}
@@ -243,9 +241,7 @@ class ACCVehicle(Vehicle):
             }
 
     def step(self, dt: float) -> None:
-        v1, _, dist = dynamics.step(
-            self.speed, 0.0, 0.0, self.force, self.params, dt=dt, substeps=self.substeps
-        )
+        v1, _, dist = dynamics.step(self.speed, 0.0, 0.0, self.force, self.params, dt=dt)
         d = float(dist)
         self.speed = float(v1)
         self.position = self.position + d * self.direction
@@ -324,8 +320,8 @@ class ACCHighwayEnv(ACCInterface, HighwayEnv):
     """Adaptive cruise control in highway-env: the ego follows a lead on one straight lane.
 
     The ego's longitudinal model is the paper's (Yang et al., eqs. 25-26), integrated as in
-    ``ACC-v0`` by :func:`ncbf_gym.dynamics.step` (RK4, 10 substeps per 0.1 s period; the
-    ego never reverses, ``v >= 0``)::
+    ``ACC-v0`` by :func:`ncbf_gym.dynamics.step` (the exact zero-order-hold flow; the ego
+    never reverses, ``v >= 0``)::
 
         v' = (u - Fr(v)) / M,    z' = v_lead - v,    Fr(v) = r0 sgn(v) + r1 v + r2 v^2
 
@@ -706,8 +702,7 @@ class ACCHighwayEnv(ACCInterface, HighwayEnv):
         n_rear = int(self.config["rear_vehicles_count"])
         spacing = 12.0 + 1.0 * v0 + Vehicle.LENGTH  # [m] highway-env's default spacing
         x_ego = 20.0 + n_rear * 1.1 * spacing  # [m] centre of the ego
-        substeps = max(1, math.ceil(dynamics.DEFAULT_SUBSTEPS / self._frames))
-        ego = ACCVehicle(self.road, [x_ego, 0.0], 0.0, v0, params=p, substeps=substeps)
+        ego = ACCVehicle(self.road, [x_ego, 0.0], 0.0, v0, params=p)
         ego.color = self.EGO_COLOR
         if isinstance(self.lead, IDMLead):
             speed = p.vf if self.lead.speed is None else self.lead.speed

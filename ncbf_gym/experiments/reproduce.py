@@ -32,7 +32,7 @@ import yaml
 from ncbf_gym import barriers
 from ncbf_gym._validate import choice
 from ncbf_gym.core.barriers import BARRIERS
-from ncbf_gym.dynamics import DEFAULT_SUBSTEPS, step
+from ncbf_gym.dynamics import step
 from ncbf_gym.errors import ConfigError
 from ncbf_gym.experiments import plots
 from ncbf_gym.filter import SafetyFilter
@@ -118,7 +118,7 @@ class Experiment:
     Attributes:
         params: Model parameters.
         runs: Barrier name -> :class:`Run`.
-        settings: ``v0s``, ``z0``, ``v_lead``, ``steps``, ``dt``, ``substeps``, ``barriers``.
+        settings: ``v0s``, ``z0``, ``v_lead``, ``steps``, ``dt``, ``dynamics``, ``barriers``.
         seconds: Wall time of the simulation [s].
     """
 
@@ -178,7 +178,7 @@ class Experiment:
         return out
 
 
-def _check_settings(v0s: Sequence[float], z0: float, steps: int, substeps: int) -> np.ndarray:
+def _check_settings(v0s: Sequence[float], z0: float, steps: int) -> np.ndarray:
     try:
         v0 = np.asarray(v0s, dtype=np.float64).reshape(-1)
     except (TypeError, ValueError) as exc:
@@ -187,9 +187,8 @@ def _check_settings(v0s: Sequence[float], z0: float, steps: int, substeps: int) 
         raise ConfigError(f"v0s={v0s!r} is invalid: expected one or more finite speeds >= 0 [m/s]")
     if isinstance(z0, bool) or not isinstance(z0, (int, float)) or not math.isfinite(z0):
         raise ConfigError(f"z0={z0!r} is invalid: expected a finite gap [m]")
-    for name, value in (("steps", steps), ("substeps", substeps)):
-        if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
-            raise ConfigError(f"{name}={value!r} is invalid: expected an integer >= 1")
+    if isinstance(steps, bool) or not isinstance(steps, (int, np.integer)) or steps < 1:
+        raise ConfigError(f"steps={steps!r} is invalid: expected an integer >= 1")
     return v0
 
 
@@ -200,7 +199,6 @@ def simulate(
     params: ACCParams | dict | None = None,
     z0: float | None = None,
     steps: int = STEPS,
-    substeps: int = DEFAULT_SUBSTEPS,
 ) -> Run:
     """Run the paper's controller with one barrier from several initial speeds at once.
 
@@ -211,7 +209,6 @@ def simulate(
         params: ``ACCParams``, a dict of overrides, or ``None`` for the paper's values.
         z0: Initial gap [m]; default ``params.z0``.
         steps: Control periods of ``params.dt`` (>= 1).
-        substeps: RK4 substeps per period (>= 1).
 
     Returns:
         A :class:`Run` with ``steps + 1`` recorded rows per initial speed.
@@ -222,7 +219,7 @@ def simulate(
     choice("barrier", barrier, BARRIERS)
     p = ACCParams.coerce(params)
     z0 = p.z0 if z0 is None else z0
-    v0 = _check_settings(v0s, z0, steps, substeps)
+    v0 = _check_settings(v0s, z0, steps)
     ctrl = SafetyFilter.paper(barrier, params=p)
     n = len(v0)
     shape = (steps + 1, n)
@@ -239,7 +236,7 @@ def simulate(
         rec["delta"][k] = res.slack
         feasible[k] = res.feasible
         if k < steps:
-            v, z, _ = step(v, z, v_lead, res.u, p, substeps=substeps)
+            v, z, _ = step(v, z, v_lead, res.u, p)
     t = np.round(np.arange(steps + 1) * p.dt, 12)
     return Run(barrier=barrier, v0=v0, t=t, feasible=feasible, **rec)
 
@@ -251,7 +248,6 @@ def run_experiment(
     barrier_names: Sequence[str] = PAPER_BARRIERS,
     z0: float | None = None,
     steps: int = STEPS,
-    substeps: int = DEFAULT_SUBSTEPS,
 ) -> Experiment:
     """Section V: :func:`simulate` for each barrier.
 
@@ -261,7 +257,6 @@ def run_experiment(
         barrier_names: Barriers to run, each a :data:`ncbf_gym.core.barriers.BARRIERS` name.
         z0: Initial gap [m]; default ``params.z0``.
         steps: Control periods per run.
-        substeps: RK4 substeps per period.
 
     Returns:
         The :class:`Experiment`.
@@ -280,7 +275,7 @@ def run_experiment(
     runs = {}
     for name in names:
         logger.info("simulating barrier=%s from v0=%s m/s", name, list(v0s))
-        runs[name] = simulate(name, v0s, params=p, z0=z0, steps=steps, substeps=substeps)
+        runs[name] = simulate(name, v0s, params=p, z0=z0, steps=steps)
     seconds = time.perf_counter() - t0
     settings = {
         "barriers": list(names),
@@ -289,7 +284,7 @@ def run_experiment(
         "v_lead": p.vf,
         "steps": int(steps),
         "dt": p.dt,
-        "substeps": int(substeps),
+        "dynamics": "exact zero-order-hold flow",
         "controller": "SafetyFilter.paper(barrier): guard=None, clf=True, solver='analytic'",
         "u_ref": "Fr(v)",
         "hocbf_gains": list(barriers.HOCBF_GAINS),

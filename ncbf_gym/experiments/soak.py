@@ -199,7 +199,7 @@ def between_samples(
     """Smallest gap, ``Theta`` and guard ``h_b`` strictly inside one held-input period.
 
     The step from ``(v, z)`` with the force ``u`` [N] held is integrated on ``points``
-    equal sub-intervals (RK4, 10 substeps each, as :func:`ncbf_gym.dynamics.step`), the
+    equal sub-intervals (the exact flow of :func:`ncbf_gym.dynamics.step` on each), the
     lead's speed taken linear from ``vl0`` to ``vl1`` over the period (exact for a lead at
     constant acceleration; the built-in profiles change acceleration at a few knots).
 
