@@ -9,7 +9,7 @@ agents:                        # label -> {name: ncbf_gym.agents.make_agent name
   paper_qp: {name: paper_qp}   # the paper's NCBF-CLF-QP controller
   ppo: {name: ppo, model: ppo}             # shipped PPO, trained without a filter
   ppo_ncbf: {name: ppo, model: ppo_ncbf}   # shipped PPO, trained with NCBF + guard
-filters: [none, ncbf_paper, ncbf, hocbf, headway]
+filters: [none, ncbf_paper, ncbf_braking, ncbf, guard, hocbf, headway]
 scenarios:                     # label -> {lead: profile name or {name, **overrides}, v0, z0}
   paper: {lead: constant}      # the paper's lead at vf = 13.89 m/s
   brake: {lead: brake}         # hard brake to a stop at 0.9 cd g: within capability

@@ -85,17 +85,17 @@ _SPECS: dict[str, dict[str, Any]] = {
     ACC_ID: {"entry_point": "ncbf_gym.envs.acc:ACCEnv", "kwargs": {}},
     ACC_NCBF_ID: {
         "entry_point": "ncbf_gym.registration:make_filtered_acc",
-        "kwargs": {"barrier": "ncbf", "guard": "braking"},
+        "kwargs": {"barrier": "ncbf", "guard": "sampled"},
     },
     ACC_HOCBF_ID: {
         "entry_point": "ncbf_gym.registration:make_filtered_acc",
-        "kwargs": {"barrier": "hocbf", "guard": "braking"},
+        "kwargs": {"barrier": "hocbf", "guard": "sampled"},
     },
     # highway-env is imported lazily: the entry points are strings, resolved by gym.make.
     ACC_HIGHWAY_ID: {"entry_point": "ncbf_gym.envs.highway:ACCHighwayEnv", "kwargs": {}},
     ACC_HIGHWAY_NCBF_ID: {
         "entry_point": "ncbf_gym.registration:make_filtered_acc_highway",
-        "kwargs": {"barrier": "ncbf", "guard": "braking"},
+        "kwargs": {"barrier": "ncbf", "guard": "sampled"},
     },
 }
 

@@ -62,6 +62,7 @@ _FILTER_OPTIONS = (
     "headway_time",
     "headway_gain",
     "guard_gain",
+    "lead_decel",
     "barrier_options",
     "on_failure",
 )
@@ -100,7 +101,8 @@ class SafetyFilterWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
     Args:
         env: The environment (its ``unwrapped`` must expose ``acc_state`` and ``params``).
         barrier: ``"ncbf"`` (the paper), ``"hocbf"``, ``"headway"`` or ``"none"``.
-        guard: ``"braking"`` (default) or ``None`` (the paper's NCBF alone).
+        guard: ``"sampled"`` (default: the sampled-data guard for the declared lead),
+            ``"braking"`` (the continuous-time guard) or ``None`` (the paper's NCBF alone).
         clf: Add the relaxed CLF row (off by default: a safe action passes untouched).
         solver: ``"analytic"`` (exact, default), ``"proxsuite"``, a qpsolvers name or a
             :class:`~ncbf_gym.filter.backends.QPBackend` instance (recorded in the env spec by
@@ -112,7 +114,8 @@ class SafetyFilterWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
             (``gymnasium.utils.env_checker.check_env`` compares step infos exactly).
         **filter_options: Passed to :class:`~ncbf_gym.filter.SafetyFilter`:
             ``hocbf_gains``, ``headway_time``, ``headway_gain``, ``guard_gain``,
-            ``on_failure``.
+            ``lead_decel`` (the lead's declared worst-case deceleration [m/s^2], default
+            ``cd g``), ``barrier_options``, ``on_failure``.
 
     Raises:
         ConfigError: The env does not fit (no ``acc_state`` or ``params``, an action space
@@ -124,7 +127,7 @@ class SafetyFilterWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         self,
         env: gym.Env,
         barrier: str = "ncbf",
-        guard: str | None = "braking",
+        guard: str | None = "sampled",
         clf: bool = False,
         solver: str | QPBackend = "analytic",
         *,
@@ -225,7 +228,7 @@ class SafetyFilterWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         ):
             # The lean path (analytic backend, float state): the filter's scalar solver,
             # the same numbers as certify() without building a FilterResult.
-            u_safe, feasible, slack, barrier, guard, active = solve(v, z, v_lead, u_nom)
+            u_safe, feasible, slack, barrier, guard, active, relaxation = solve(v, z, v_lead, u_nom)
             status = "optimal" if feasible else "infeasible"
             fallback, failed, solve_time = not feasible, False, 0.0
         else:
@@ -233,6 +236,7 @@ class SafetyFilterWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
             u_safe, feasible, slack = float(res.u), bool(res.feasible), float(res.slack)
             barrier, guard, active = float(res.barrier), float(res.guard), str(res.active)
             status, fallback = str(res.status), bool(res.fallback)
+            relaxation = float(res.relaxation)
             failed = status.startswith("failed")
             solve_time = float(res.solve_time) if self.time_solver else 0.0
         if u_safe == u_nom:  # left alone: the policy's action goes on as it came
@@ -252,7 +256,9 @@ class SafetyFilterWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         abs_corr = abs(correction)
         intervened = abs_corr > INTERVENTION_TOL
         totals = self._totals
-        totals.add(intervened, feasible, fallback, failed, abs_corr, float(inner.acc_state[1]))
+        relaxed = relaxation > 0.0
+        gap = float(inner.acc_state[1])
+        totals.add(intervened, feasible, fallback, relaxed, failed, abs_corr, gap)
         record.write_step(
             info,
             u_nom,
@@ -262,6 +268,8 @@ class SafetyFilterWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
             correction,
             feasible,
             fallback,
+            relaxed,
+            relaxation,
             barrier,
             guard,
             slack,
@@ -403,7 +411,7 @@ class VectorSafetyFilterWrapper(gym.vector.VectorWrapper):
         self,
         env: gym.vector.VectorEnv,
         barrier: str = "ncbf",
-        guard: str | None = "braking",
+        guard: str | None = "sampled",
         clf: bool = False,
         solver: str | QPBackend = "analytic",
         *,
@@ -500,7 +508,9 @@ class VectorSafetyFilterWrapper(gym.vector.VectorWrapper):
         else:
             stepped, where = self._all_stepped, True
         abs_corr = np.abs(res.correction)
-        totals.add(res.intervened, res.feasible, res.fallback, failed, abs_corr, z_next, where)
+        totals.add(
+            res.intervened, res.feasible, res.fallback, res.relaxed, failed, abs_corr, z_next, where
+        )
         if any_reset and not stepped.any():
             return obs, reward, terminated, truncated, info
         step: dict[str, Any] = {}
@@ -513,6 +523,8 @@ class VectorSafetyFilterWrapper(gym.vector.VectorWrapper):
             res.correction,
             res.feasible,
             res.fallback,
+            res.relaxed,
+            res.relaxation,
             res.barrier,
             res.guard,
             res.slack,

@@ -61,7 +61,7 @@ def test_ids_are_registered_idempotently():
 def test_prefiltered_ids_build_the_wrapper():
     ncbf = gym.make(ACC_NCBF_ID)
     sf = ncbf.get_wrapper_attr("safety_filter")
-    assert (sf.barrier, sf.guard, sf.clf, sf.solver) == ("ncbf", "braking", False, "analytic")
+    assert (sf.barrier, sf.guard, sf.clf, sf.solver) == ("ncbf", "sampled", False, "analytic")
     hocbf = gym.make(ACC_HOCBF_ID, guard=None, lead="sine")
     sf = hocbf.get_wrapper_attr("safety_filter")
     assert (sf.barrier, sf.guard) == ("hocbf", None)

@@ -114,7 +114,10 @@ def test_backend_that_agrees_on_infeasibility_is_not_a_failure(params):
             {"barrier": "cbf"},
             r"unknown barrier 'cbf'; valid choices are \['headway', 'hocbf', 'ncbf'",
         ),
-        ({"guard": "brake"}, r"unknown guard 'brake'; valid choices are \['braking', None\]"),
+        (
+            {"guard": "brake"},
+            r"unknown guard 'brake'; valid choices are \['braking', 'sampled', None\]",
+        ),
         ({"solver": "gurobi_typo"}, r"unknown solver 'gurobi_typo'; valid choices"),
         ({"clf": "yes"}, r"clf='yes' is invalid"),
         ({"params": {"M": -1.0}}, r"ACCParams.M=-1.0"),

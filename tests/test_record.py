@@ -156,6 +156,7 @@ def _recompute(start: float, steps: list) -> dict:
         record.EPISODE_INTERVENTION_RATE: sum(bool(i[record.INTERVENED]) for i, _ in steps) / n,
         record.EPISODE_INFEASIBLE: sum(not i[record.FEASIBLE] for i, _ in steps),
         record.EPISODE_FALLBACKS: sum(bool(i[record.FALLBACK]) for i, _ in steps),
+        record.EPISODE_RELAXED: sum(bool(i[record.RELAXED]) for i, _ in steps),
         record.EPISODE_SOLVER_FAILURES: sum(
             i[record.SOLVER_STATUS].startswith("failed") for i, _ in steps
         ),

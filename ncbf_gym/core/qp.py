@@ -45,6 +45,7 @@ __all__ = [
     "ROW_FIELDS",
     "rows",
     "interval",
+    "relax",
     "unconstrained",
     "fallback",
     "solve_rows",
@@ -70,6 +71,10 @@ class Spec(NamedTuple):
         use_guard: Whether the guard adds a row.
         use_clf: Whether the relaxed CLF row is on.
         use_speed: Whether the speed rows are on (off only for feasibility analysis).
+        soft_barrier: Strict priority (:func:`relax`): the input limits, the upper speed
+            row and the guard are hard; the barrier row, then the lower speed row, are
+            met where the hard part allows and else relaxed by the least amount. Set when
+            the guard is always feasible on its safe set.
     """
 
     barrier_gain: float
@@ -78,6 +83,7 @@ class Spec(NamedTuple):
     use_guard: bool
     use_clf: bool
     use_speed: bool = True
+    soft_barrier: bool = False
 
 
 ROW_FIELDS = (
@@ -161,11 +167,12 @@ def _narrow(lo, hi, lo_code, hi_code, c, b, code):
 
 
 @njit(cache=True)
-def _safety(lo, hi, lo_code, hi_code, r, spec):
-    """:func:`_narrow` by the barrier row, then the guard row, of the rows ``r``."""
+def _safety(lo, hi, lo_code, hi_code, r, spec, with_barrier=True):
+    """:func:`_narrow` by the barrier row (unless ``with_barrier`` is false), then the
+    guard row, of the rows ``r``."""
     ok_b = True
     ok_g = True
-    if spec.use_barrier:
+    if spec.use_barrier and with_barrier:
         lo, hi, lo_code, hi_code, ok_b = _narrow(lo, hi, lo_code, hi_code, r[5], r[6], BARRIER)
     if spec.use_guard:
         lo, hi, lo_code, hi_code, ok_g = _narrow(lo, hi, lo_code, hi_code, r[7], r[8], GUARD)
@@ -184,6 +191,47 @@ def interval(r, spec):
     lo, lo_code = (r[3], SPEED) if spec.use_speed and r[3] > r[1] else (r[1], INPUT)
     hi, hi_code = (r[4], SPEED) if spec.use_speed and r[4] < r[2] else (r[2], INPUT)
     return _safety(lo, hi, lo_code, hi_code, r, spec)
+
+
+@njit(cache=True)
+def relax(r, spec):
+    """The rows ``r`` with the soft rows relaxed by the least amount the hard part needs.
+
+    The hard part is the input limits, the upper speed row and the guard. Where it leaves
+    an interval ``[lo, hi]``, the barrier row ``c a + b >= 0`` is kept if some ``a`` in it
+    meets the row; otherwise it is replaced by the bound of the interval's end nearest to
+    it (``a >= hi`` when ``c > 0``, ``a <= lo`` when ``c < 0``, nothing when ``c = 0``),
+    which is the admissible input closest to meeting it. Then the lower speed row is
+    lowered to the interval left, if it lies above it. Where the hard part is infeasible
+    the rows are returned as they are (the :func:`fallback` applies).
+
+    Returns:
+        ``(rows, relaxation)``: the rows (the fields of :data:`ROW_FIELDS`) and how much the
+        barrier row is violated by the best admissible input [unit of h per s], 0 when met.
+    """
+    lo = r[1]
+    hi = min(r[2], r[4]) if spec.use_speed else r[2]
+    ok = True
+    if spec.use_guard:
+        lo, hi, _, _, ok = _narrow(lo, hi, INPUT, INPUT, r[7], r[8], GUARD)
+    if lo > hi or not ok:
+        return r, 0.0
+    c, b = r[5], r[6]
+    relaxation = 0.0
+    if spec.use_barrier:
+        best = c * (hi if c > 0.0 else lo) + b
+        if best < 0.0:
+            relaxation = -best
+            if c > 0.0:
+                c, b = 1.0, -hi
+            elif c < 0.0:
+                c, b = -1.0, lo
+            else:
+                b = 0.0
+        lo, hi, _, _, _ = _narrow(lo, hi, INPUT, INPUT, c, b, BARRIER)
+    speed_lo = min(r[3], hi) if spec.use_speed else r[3]
+    out = (r[0], r[1], r[2], speed_lo, r[4], c, b, r[7], r[8], r[9], r[10], r[11], r[12])
+    return out, relaxation
 
 
 @njit(cache=True)
@@ -216,13 +264,15 @@ def fallback(r, spec, a_star):
     an interval, ``a*`` clamped onto it is used. Otherwise the input is the one nearest to
     what the safety rows ask for, within the input limits: maximum braking when they ask
     for more braking than physics allows (code ``INPUT``). A safety row without ``a`` in
-    it (``c == 0``) that fails cannot be helped by any input and is left out.
+    it (``c == 0``) that fails cannot be helped by any input and is left out. With
+    ``spec.soft_barrier`` the barrier row is soft and left out too: only the guard counts.
     """
     in_lo, in_hi = r[1], r[2]
-    lo, hi, lo_code, hi_code, _ = _safety(in_lo, in_hi, INPUT, INPUT, r, spec)
+    hard = not spec.soft_barrier
+    lo, hi, lo_code, hi_code, _ = _safety(in_lo, in_hi, INPUT, INPUT, r, spec, hard)
     if lo <= hi:
         return _clamp(a_star, r[0], lo, hi, lo_code, hi_code)
-    lo, hi, _, _, _ = _safety(-_INF, _INF, NONE, NONE, r, spec)
+    lo, hi, _, _, _ = _safety(-_INF, _INF, NONE, NONE, r, spec, hard)
     target = (hi if hi < in_lo else lo) if lo <= hi else hi
     return min(max(target, in_lo), in_hi), INPUT
 
@@ -231,12 +281,19 @@ def fallback(r, spec, a_star):
 def solve_rows(r, spec, m, u_ref):
     """The exact solution of the QP of the rows ``r`` (of :func:`rows` at ``u_ref`` [N]).
 
+    With ``spec.soft_barrier`` the rows are first :func:`relax`-ed: the QP is then
+    feasible wherever its hard part is.
+
     Returns:
-        ``(u, feasible, slack, barrier, guard, code)``: the safe input [N] (``u_ref``
-        itself where the solution leaves it), whether the QP was feasible (else the
-        :func:`fallback` was applied), the CLF slack [m^2/s^3], the barrier's and the
-        guard's values, and the :data:`LABELS` code of the binding row.
+        ``(u, feasible, slack, barrier, guard, code, relaxation)``: the safe input [N]
+        (``u_ref`` itself where the solution leaves it), whether the QP was feasible (else
+        the :func:`fallback` was applied), the CLF slack [m^2/s^3], the barrier's and the
+        guard's values, the :data:`LABELS` code of the binding row, and the barrier row's
+        relaxation [unit of h per s] (0 unless ``soft_barrier``).
     """
+    relaxation = 0.0
+    if spec.soft_barrier:
+        r, relaxation = relax(r, spec)
     a_star = unconstrained(r, spec, m)
     lo, hi, lo_code, hi_code, rows_ok = interval(r, spec)
     feasible = lo <= hi and rows_ok
@@ -246,14 +303,17 @@ def solve_rows(r, spec, m, u_ref):
         a, code = fallback(r, spec, a_star)
     slack = max(0.0, r[9] * a + r[10]) if spec.use_clf else 0.0
     a = min(max(a, r[1]), r[2])
-    return (u_ref if a == r[0] else a * m.M), feasible, slack, r[11], r[12], code
+    u = u_ref if a == r[0] else a * m.M
+    return u, feasible, slack, r[11], r[12], code, relaxation
 
 
 @njit(cache=True)
 def problem_rows(r, spec, m, out, i) -> None:
-    """The rows ``r`` into ``out[:13, i]``, then ``a*`` of :func:`unconstrained` and
-    ``lo, hi, lo_code, hi_code, rows_ok`` of :func:`interval` into ``out[13:19, i]``: the
-    problem the numeric backends receive."""
+    """The rows ``r`` (:func:`relax`-ed with ``spec.soft_barrier``) into ``out[:13, i]``,
+    then ``a*`` of :func:`unconstrained` and ``lo, hi, lo_code, hi_code, rows_ok`` of
+    :func:`interval` into ``out[13:19, i]``: the problem the numeric backends receive."""
+    if spec.soft_barrier:
+        r = relax(r, spec)[0]
     for j in range(len(ROW_FIELDS)):
         out[j, i] = r[j]
     lo, hi, lo_code, hi_code, rows_ok = interval(r, spec)
@@ -274,8 +334,9 @@ class Kernels(NamedTuple):
         solve: ``solve(kb, kg, spec, m, v, z, v_lead, u_ref)`` -> :func:`solve_rows`'s
             tuple, for one state of floats.
         solve_many: ``solve_many(kb, kg, spec, m, v, z, v_lead, u_ref, out_f, out_code)``
-            over flat arrays, one thread: ``out_f`` (``(5, n)``) gets ``u, feasible,
-            slack, barrier, guard`` by row, ``out_code`` (``n`` int64) the codes.
+            over flat arrays, one thread: ``out_f`` (``(6, n)``) gets ``u, feasible,
+            slack, barrier, guard, relaxation`` by row, ``out_code`` (``n`` int64) the
+            codes.
         solve_many_threads: The same on numba's threads.
         rows_many: ``rows_many(kb, kg, spec, m, v, z, v_lead, u_ref, out)``: the
             :func:`problem_rows` of each state into ``out`` (``(19, n)``).
@@ -309,6 +370,7 @@ def kernels(barrier_lie: Any, guard_lie: Any) -> Kernels:
             res = solve(kb, kg, spec, m, v[i], z[i], v_lead[i], u_ref[i])
             out_f[0, i], out_f[1, i], out_f[2, i], out_f[3, i], out_f[4, i] = res[:5]
             out_code[i] = res[5]
+            out_f[5, i] = res[6]
 
     @njit(parallel=True)
     def solve_many_threads(kb, kg, spec, m, v, z, v_lead, u_ref, out_f, out_code):
@@ -316,6 +378,7 @@ def kernels(barrier_lie: Any, guard_lie: Any) -> Kernels:
             res = solve(kb, kg, spec, m, v[i], z[i], v_lead[i], u_ref[i])
             out_f[0, i], out_f[1, i], out_f[2, i], out_f[3, i], out_f[4, i] = res[:5]
             out_code[i] = res[5]
+            out_f[5, i] = res[6]
 
     @njit
     def rows_many(kb, kg, spec, m, v, z, v_lead, u_ref, out):

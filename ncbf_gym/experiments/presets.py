@@ -4,15 +4,20 @@ A preset is a set of :class:`~ncbf_gym.wrappers.SafetyFilterWrapper` arguments
 (:data:`FILTERS`), so this module sits above the wrappers; the core modules (params,
 dynamics, barriers, filter) do not import it.
 
-================ ============================================ ===========================
+================ ============================================ ================================
 name             :class:`~ncbf_gym.wrappers.SafetyFilterWrapper` what it is
-================ ============================================ ===========================
+================ ============================================ ================================
 ``none``         no wrapper                                   the policy unfiltered
 ``ncbf_paper``   ``barrier="ncbf", guard=None``               the paper's NCBF as published
-``ncbf``         ``barrier="ncbf", guard="braking"``          NCBF + braking guard (default)
+``ncbf``         ``barrier="ncbf", guard="sampled"``          NCBF (soft) + sampled-data guard
+                                                              (default)
+``ncbf_braking`` ``barrier="ncbf", guard="braking"``          NCBF + the continuous-time
+                                                              braking guard (the former
+                                                              default)
+``guard``        ``barrier="none", guard="sampled"``          the sampled-data guard alone
 ``hocbf``        ``barrier="hocbf", guard=None``              HOCBF of Xiao & Belta
 ``headway``      ``barrier="headway", guard=None``            time-headway CBF (Ames et al.)
-================ ============================================ ===========================
+================ ============================================ ================================
 """
 
 from __future__ import annotations
@@ -27,7 +32,9 @@ __all__ = ["FILTERS", "FILTER_LABELS", "wrap_filter"]
 FILTERS: dict[str, dict[str, Any] | None] = {
     "none": None,
     "ncbf_paper": {"barrier": "ncbf", "guard": None},
-    "ncbf": {"barrier": "ncbf", "guard": "braking"},
+    "ncbf": {"barrier": "ncbf", "guard": "sampled"},
+    "ncbf_braking": {"barrier": "ncbf", "guard": "braking"},
+    "guard": {"barrier": "none", "guard": "sampled"},
     "hocbf": {"barrier": "hocbf", "guard": None},
     "headway": {"barrier": "headway", "guard": None},
 }
@@ -36,7 +43,9 @@ FILTERS: dict[str, dict[str, Any] | None] = {
 FILTER_LABELS = {
     "none": "none",
     "ncbf_paper": "NCBF (paper)",
-    "ncbf": "NCBF + guard",
+    "ncbf": "NCBF + sampled guard",
+    "ncbf_braking": "NCBF + braking guard",
+    "guard": "sampled guard",
     "hocbf": "HOCBF",
     "headway": "headway CBF",
 }
@@ -50,7 +59,7 @@ def wrap_filter(env: Any, name: str, **options: Any) -> Any:
         env: A Gymnasium ACC env.
         name: A :data:`FILTERS` name.
         **options: More :class:`~ncbf_gym.wrappers.SafetyFilterWrapper` arguments
-            (``time_solver``, ``log_path``, gains).
+            (``time_solver``, ``log_path``, gains, ``lead_decel``).
 
     Returns:
         The wrapped env, or ``env`` itself for ``none``.

@@ -77,6 +77,8 @@ INTERVENED = "safety/intervened"
 CORRECTION = "safety/correction"
 FEASIBLE = "safety/feasible"
 FALLBACK = "safety/fallback"
+RELAXED = "safety/barrier_relaxed"
+RELAXATION = "safety/relaxation"
 BARRIER = "safety/barrier"
 GUARD = "safety/guard"
 SLACK = "safety/slack"
@@ -93,12 +95,29 @@ STEP_FIELDS = (
     Field(FEASIBLE, "-", "whether the QP had a feasible point", bool),
     Field(FALLBACK, "-", "whether the infeasible-QP fallback was applied", bool),
     Field(
+        RELAXED,
+        "-",
+        "whether the barrier row was relaxed (soft below an always-feasible guard)",
+        bool,
+    ),
+    Field(
+        RELAXATION,
+        "unit of barrier / s",
+        "how much the applied input misses the barrier row by (0 when met)",
+        float,
+    ),
+    Field(
         BARRIER,
         "-, m/s or m",
         "barrier value: Theta [-] (ncbf), psi1 [m/s] (hocbf), h [m] (headway), z - a0 [m] (none)",
         float,
     ),
-    Field(GUARD, "m", "braking-guard value h_b (computed even when the guard is off)", float),
+    Field(
+        GUARD,
+        "m",
+        "braking-guard value h_b for the declared lead (computed even when the guard is off)",
+        float,
+    ),
     Field(SLACK, "m^2/s^3", "CLF slack (0 without the CLF)", float),
     Field(ACTIVE, "-", "binding constraint: barrier, guard, input, speed, clf or none", str),
     Field(SOLVER_STATUS, "-", "solver status: optimal, solved, infeasible or failed: ...", str),
@@ -112,6 +131,7 @@ EPISODE_INTERVENTIONS = "safety/episode_interventions"
 EPISODE_INTERVENTION_RATE = "safety/episode_intervention_rate"
 EPISODE_INFEASIBLE = "safety/episode_infeasible"
 EPISODE_FALLBACKS = "safety/episode_fallbacks"
+EPISODE_RELAXED = "safety/episode_relaxed"
 EPISODE_SOLVER_FAILURES = "safety/episode_solver_failures"
 EPISODE_MEAN_CORRECTION = "safety/episode_mean_correction"
 EPISODE_MAX_CORRECTION = "safety/episode_max_correction"
@@ -125,6 +145,7 @@ EPISODE_FIELDS = (
     Field(EPISODE_INTERVENTION_RATE, "-", "interventions / steps (0.0 before a step)", float),
     Field(EPISODE_INFEASIBLE, "steps", "steps whose QP was infeasible", int),
     Field(EPISODE_FALLBACKS, "steps", "steps where the fallback was applied", int),
+    Field(EPISODE_RELAXED, "steps", "steps where the barrier row was relaxed", int),
     Field(
         EPISODE_SOLVER_FAILURES,
         "steps",
@@ -171,6 +192,8 @@ _LOG_FROM_STEP = (
     ("active", ACTIVE),
     ("feasible", FEASIBLE),
     ("fallback", FALLBACK),
+    ("barrier_relaxed", RELAXED),
+    ("relaxation", RELAXATION),
     ("status", SOLVER_STATUS),
     ("barrier", BARRIER),
     ("guard", GUARD),
@@ -218,6 +241,8 @@ def write_step(
     correction: Any,
     feasible: Any,
     fallback: Any,
+    relaxed: Any,
+    relaxation: Any,
     barrier: Any,
     guard: Any,
     slack: Any,
@@ -237,6 +262,8 @@ def write_step(
     info[CORRECTION] = correction
     info[FEASIBLE] = feasible
     info[FALLBACK] = fallback
+    info[RELAXED] = relaxed
+    info[RELAXATION] = relaxation
     info[BARRIER] = barrier
     info[GUARD] = guard
     info[SLACK] = slack
@@ -261,6 +288,7 @@ class EpisodeTotals:
         "interventions",
         "max_abs",
         "min_gap",
+        "relaxed",
         "solver_failures",
         "steps",
         "sum_abs",
@@ -277,6 +305,7 @@ class EpisodeTotals:
         self.interventions = 0
         self.infeasible = 0
         self.fallbacks = 0
+        self.relaxed = 0
         self.solver_failures = 0
         self.sum_abs = 0.0  # [N]
         self.max_abs = 0.0  # [N]
@@ -289,6 +318,7 @@ class EpisodeTotals:
         intervened: bool,
         feasible: bool,
         fallback: bool,
+        relaxed: bool,
         failed: bool,
         abs_correction: float,
         gap: float,
@@ -299,6 +329,7 @@ class EpisodeTotals:
             intervened: The filter intervened.
             feasible: The QP had a feasible point.
             fallback: The fallback was applied.
+            relaxed: The barrier row was relaxed.
             failed: The numeric backend failed.
             abs_correction: ``abs(u_safe - u_nominal)`` [N].
             gap: The gap ``z`` after the step [m].
@@ -307,6 +338,7 @@ class EpisodeTotals:
         self.interventions += intervened
         self.infeasible += not feasible
         self.fallbacks += fallback
+        self.relaxed += relaxed
         self.solver_failures += failed
         self.sum_abs += abs_correction
         if abs_correction > self.max_abs:
@@ -326,6 +358,7 @@ class EpisodeTotals:
         info[EPISODE_INTERVENTION_RATE] = self.interventions / n if n else 0.0
         info[EPISODE_INFEASIBLE] = self.infeasible
         info[EPISODE_FALLBACKS] = self.fallbacks
+        info[EPISODE_RELAXED] = self.relaxed
         info[EPISODE_SOLVER_FAILURES] = self.solver_failures
         info[EPISODE_MEAN_CORRECTION] = self.sum_abs / n if n else 0.0
         info[EPISODE_MAX_CORRECTION] = self.max_abs
@@ -357,6 +390,7 @@ class VectorTotals:
         self.interventions = np.zeros(n, dtype=np.int64)
         self.infeasible = np.zeros(n, dtype=np.int64)
         self.fallbacks = np.zeros(n, dtype=np.int64)
+        self.relaxed = np.zeros(n, dtype=np.int64)
         self.solver_failures = np.zeros(n, dtype=np.int64)
         self.sum_abs = np.zeros(n)  # [N]
         self.max_abs = np.zeros(n)  # [N]
@@ -372,6 +406,7 @@ class VectorTotals:
             self.interventions,
             self.infeasible,
             self.fallbacks,
+            self.relaxed,
             self.solver_failures,
             self.sum_abs,
             self.max_abs,
@@ -386,6 +421,7 @@ class VectorTotals:
         intervened: np.ndarray,
         feasible: np.ndarray,
         fallback: np.ndarray,
+        relaxed: np.ndarray,
         failed: np.ndarray | None,
         abs_correction: np.ndarray,
         gap: np.ndarray,
@@ -394,7 +430,8 @@ class VectorTotals:
         """Count one step of the environments of ``where``.
 
         Args:
-            intervened, feasible, fallback: Boolean arrays, as for :meth:`EpisodeTotals.add`.
+            intervened, feasible, fallback, relaxed: Boolean arrays, as for
+                :meth:`EpisodeTotals.add`.
             failed: Boolean array of failed numeric solves, or ``None`` (none failed).
             abs_correction: ``abs(u_safe - u_nominal)`` [N].
             gap: The gaps ``z`` after the step [m].
@@ -404,6 +441,7 @@ class VectorTotals:
         np.add(self.interventions, intervened, out=self.interventions, where=where)
         np.add(self.infeasible, ~feasible, out=self.infeasible, where=where)
         np.add(self.fallbacks, fallback, out=self.fallbacks, where=where)
+        np.add(self.relaxed, relaxed, out=self.relaxed, where=where)
         if failed is not None:
             np.add(self.solver_failures, failed, out=self.solver_failures, where=where)
         np.add(self.sum_abs, abs_correction, out=self.sum_abs, where=where)
@@ -425,6 +463,7 @@ class VectorTotals:
             EPISODE_INTERVENTION_RATE: rate,
             EPISODE_INFEASIBLE: self.infeasible.copy(),
             EPISODE_FALLBACKS: self.fallbacks.copy(),
+            EPISODE_RELAXED: self.relaxed.copy(),
             EPISODE_SOLVER_FAILURES: self.solver_failures.copy(),
             EPISODE_MEAN_CORRECTION: mean,
             EPISODE_MAX_CORRECTION: self.max_abs.copy(),

@@ -35,7 +35,7 @@ import numpy as np
 from ncbf_gym._validate import broadcast, choice, finite_array, nonnegative_array
 from ncbf_gym.core import qp as kernel
 from ncbf_gym.core.barriers import BARRIERS, GUARDS, get_barrier, get_guard
-from ncbf_gym.core.barriers.braking import BRAKING
+from ncbf_gym.core.barriers.sampled import SAMPLED
 from ncbf_gym.core.compiled import entry_point
 from ncbf_gym.core.model import THREADS_FROM, model_of, valid_states
 from ncbf_gym.dynamics import resistance
@@ -62,9 +62,9 @@ _VALID = entry_point(valid_states, *(np.zeros(1),) * 4)
 """:func:`~ncbf_gym.core.model.valid_states` on flat float64 arrays, without dispatch."""
 _STATUS = np.array(["infeasible", "optimal"], dtype=object)
 
-ScalarSolution = tuple[float, bool, float, float, float, str]
-"""One certified input, ``(u, feasible, slack, barrier, guard, active)``: those fields of
-:class:`FilterResult`, as a plain tuple."""
+ScalarSolution = tuple[float, bool, float, float, float, str, float]
+"""One certified input, ``(u, feasible, slack, barrier, guard, active, relaxation)``: those
+fields of :class:`FilterResult`, as a plain tuple."""
 
 
 @dataclass
@@ -80,13 +80,19 @@ class FilterResult:
         slack: CLF slack ``delta`` [m^2/s^3] (0 without the CLF).
         barrier: Value of the barrier function (``Theta``, ``psi1`` or the headway ``h``);
             ``z - a0`` [m] for ``barrier="none"``.
-        guard: Value of the braking guard ``h_b`` [m] (computed even when it is off).
+        guard: Value of the guard ``h_b`` [m] for the declared ``lead_decel`` (computed
+            even when the guard is off).
         active: Binding constraint: ``barrier``, ``guard``, ``input``, ``speed``, ``clf``
             (only the CLF moved the input) or ``none``.
         status: ``optimal`` (analytic), ``solved`` (numeric backend, verified),
             ``infeasible`` (fallback applied) or ``failed: <reason>``.
         fallback: Whether the infeasible-QP fallback was applied.
         solve_time: Wall time of the solve per state [s].
+        relaxed: Whether the barrier row was relaxed: below an always-feasible guard the
+            barrier is soft, and where the hard part leaves no input that meets it the
+            closest admissible input is applied.
+        relaxation: How much the applied input misses the barrier row by [unit of the
+            barrier per s] (0 when it is met).
     """
 
     u: np.ndarray | float
@@ -101,6 +107,8 @@ class FilterResult:
     status: np.ndarray | str
     fallback: np.ndarray | bool
     solve_time: np.ndarray | float
+    relaxed: np.ndarray | bool = False
+    relaxation: np.ndarray | float = 0.0
 
     @classmethod
     def _of(
@@ -113,6 +121,7 @@ class FilterResult:
         active,
         u_ref,
         solve_time,
+        relaxation,
         status=None,
         fallback=None,
     ):
@@ -132,6 +141,8 @@ class FilterResult:
             status=_STATUS[feasible * 1] if status is None else status,
             fallback=~feasible if fallback is None else fallback,
             solve_time=solve_time,
+            relaxed=relaxation > 0.0,
+            relaxation=relaxation,
         )
 
     def _scalar(self) -> FilterResult:
@@ -155,7 +166,9 @@ class SafetyFilter:
     Args:
         barrier: A registered barrier: ``"ncbf"`` (the paper), ``"hocbf"``,
             ``"headway"`` or ``"none"`` (:mod:`ncbf_gym.core.barriers`).
-        guard: ``"braking"`` (the braking-distance guard, default) or ``None``.
+        guard: ``"sampled"`` (default: the sampled-data braking guard for the declared
+            lead, always feasible on its safe set; the barrier row becomes soft below it),
+            ``"braking"`` (the continuous-time braking-distance guard) or ``None``.
         clf: Add the relaxed CLF row (eq. 28); off by default, so that a safe reference
             passes untouched.
         solver: ``"analytic"`` (exact, compiled), ``"proxsuite"``, any qpsolvers name,
@@ -164,7 +177,9 @@ class SafetyFilter:
         hocbf_gains: HOCBF gains ``(p1, p2)`` [1/s].
         headway_time: Headway CBF time ``T_h`` [s].
         headway_gain: Class-K gain of the headway CBF row [1/s].
-        guard_gain: Class-K gain of the guard row [1/s].
+        guard_gain: Class-K gain of the ``"braking"`` guard's row [1/s].
+        lead_decel: The lead's worst-case deceleration the guard is safe against
+            [m/s^2], > 0; default ``cd g``.
         barrier_options: Options of the barrier by name, for a registered barrier of
             one's own (``Barrier.options``); the named arguments above set the built-in
             barriers' options.
@@ -179,11 +194,12 @@ class SafetyFilter:
     def __init__(
         self,
         barrier: str = "ncbf",
-        guard: str | None = "braking",
+        guard: str | None = "sampled",
         clf: bool = False,
         solver: str | QPBackend = "analytic",
         params: ACCParams | dict | None = None,
         *,
+        lead_decel: float | None = None,
         hocbf_gains: tuple[float, float] = (0.5, 0.5),
         headway_time: float = 1.8,
         headway_gain: float = 1.0,
@@ -211,6 +227,8 @@ class SafetyFilter:
         self.headway_time = _real("headway_time", headway_time)
         self.headway_gain = _real("headway_gain", headway_gain)
         self.guard_gain = _real("guard_gain", guard_gain)
+        p = self.params
+        self.lead_decel = p.cd * p.g if lead_decel is None else _real("lead_decel", lead_decel)
         if barrier_options is not None and not isinstance(barrier_options, Mapping):
             raise ConfigError(
                 f"barrier_options={barrier_options!r} is invalid: expected a dict of options"
@@ -228,12 +246,14 @@ class SafetyFilter:
         """The kernel's arguments for this filter, and its compiled scalar solver."""
         p = self.params
         bar = get_barrier(self.barrier)
-        guard = BRAKING if self.guard is None else get_guard(self.guard)
+        guard = SAMPLED if self.guard is None else get_guard(self.guard)
         kb, gain_b = bar.configure(p, self.barrier_options)
-        kg, gain_g = guard.configure(p, {"gain": self.guard_gain})
+        own = {"gain": self.guard_gain, "lead_decel": self.lead_decel}
+        kg, gain_g = guard.configure(p, {k: v for k, v in own.items() if k in guard.options})
         self._gain = gain_b if bar.row else 0.0
+        soft = self.guard is not None and guard.always_feasible
         spec = kernel.Spec(
-            gain_b, gain_g, bar.row, self.guard is not None, self.clf, self.speed_rows
+            gain_b, gain_g, bar.row, self.guard is not None, self.clf, self.speed_rows, soft
         )
         self._kernels = kernel.kernels(bar.lie, guard.lie)
         self._args = (kb, kg, spec, model_of(p))
@@ -260,7 +280,7 @@ class SafetyFilter:
     def __repr__(self) -> str:
         return (
             f"SafetyFilter(barrier={self.barrier!r}, guard={self.guard!r}, clf={self.clf}, "
-            f"solver={self.solver!r})"
+            f"solver={self.solver!r}, lead_decel={self.lead_decel!r})"
         )
 
     # ------------------------------------------------------------------ pieces
@@ -277,7 +297,7 @@ class SafetyFilter:
 
         ``solve(v, z, v_lead, u_ref)`` takes finite floats with ``v, v_lead >= 0`` (the
         caller must check them; the solver does not) and returns the tuple ``(u,
-        feasible, slack, barrier, guard, active)`` (:data:`ScalarSolution`): the same
+        feasible, slack, barrier, guard, active, relaxation)`` (:data:`ScalarSolution`): the same
         numbers as :meth:`certify` on those floats, whose ``status`` is ``"optimal"``
         where ``feasible``, else ``"infeasible"`` with the fallback applied.
         """
@@ -372,7 +392,9 @@ class SafetyFilter:
     def _certify_one(self, v: float, z: float, v_lead: float, u_ref: float) -> FilterResult:
         """One state with the exact solver, in floats."""
         t0 = time.perf_counter()
-        u, feasible, slack, barrier, guard, active = self._scalar_solve(v, z, v_lead, u_ref)
+        u, feasible, slack, barrier, guard, active, relaxation = self._scalar_solve(
+            v, z, v_lead, u_ref
+        )
         solve_time = time.perf_counter() - t0
         correction = u - u_ref
         return FilterResult(
@@ -388,13 +410,15 @@ class SafetyFilter:
             status="optimal" if feasible else "infeasible",
             fallback=not feasible,
             solve_time=solve_time,
+            relaxed=relaxation > 0.0,
+            relaxation=relaxation,
         )
 
     def _solve_exact(self, v, z, v_lead, u_ref):
         """The kernel's exact solutions of flat arrays: ``(u, feasible, slack, barrier,
-        guard, code)``."""
+        guard, code, relaxation)``."""
         n = v.size
-        out_f = np.empty((5, n))
+        out_f = np.empty((6, n))
         out_code = np.empty(n, dtype=np.int64)
         threads = n >= THREADS_FROM
         solve = self._batch.get(threads)
@@ -404,20 +428,20 @@ class SafetyFilter:
             solve = entry_point(loop, *self._args, v, z, v_lead, u_ref, out_f, out_code)
             self._batch[threads] = solve
         solve(*self._args, v, z, v_lead, u_ref, out_f, out_code)
-        return out_f[0], out_f[1] != 0.0, out_f[2], out_f[3], out_f[4], out_code
+        return out_f[0], out_f[1] != 0.0, out_f[2], out_f[3], out_f[4], out_code, out_f[5]
 
     def _certify_exact(self, v, z, v_lead, u_ref) -> FilterResult:
         t0 = time.perf_counter()
-        u, feasible, slack, barrier, guard, code = self._solve_exact(v, z, v_lead, u_ref)
+        u, feasible, slack, barrier, guard, code, relax = self._solve_exact(v, z, v_lead, u_ref)
         solve_time = np.full(v.shape, (time.perf_counter() - t0) / max(v.size, 1))
         return FilterResult._of(
-            u, feasible, slack, barrier, guard, _LABELS[code], u_ref, solve_time
+            u, feasible, slack, barrier, guard, _LABELS[code], u_ref, solve_time, relax
         )
 
     def _certify_numeric(self, v, z, v_lead, u_ref) -> FilterResult:
         """Each QP solved by the numeric backend, verified against the exact solution
         (always computed), with the failure policy of the module docstring."""
-        u_x, feasible, slack_x, barrier, guard, code = self._solve_exact(v, z, v_lead, u_ref)
+        u_x, feasible, slack_x, barrier, guard, code, relax = self._solve_exact(v, z, v_lead, u_ref)
         qp = self.problem(v, z, v_lead, u_ref)
         M = self.params.M
         exact_a = np.where(u_x == u_ref, qp.a_ref, u_x / M)
@@ -485,7 +509,7 @@ class SafetyFilter:
             delta = np.maximum(delta, qp.clf[0] * a + qp.clf[1])
         u = np.where(a == qp.a_ref, u_ref, a * M)
         return FilterResult._of(
-            u, feasible, delta, barrier, guard, active, u_ref, solve_time, status, fallback
+            u, feasible, delta, barrier, guard, active, u_ref, solve_time, relax, status, fallback
         )
 
 
@@ -499,7 +523,7 @@ def _scalar_solver(
     labels = kernel.LABELS
 
     def solve_one(v: float, z: float, v_lead: float, u_ref: float) -> ScalarSolution:
-        u, feasible, slack, h_b, h_g, code = solve(kb, kg, spec, m, v, z, v_lead, u_ref)
-        return u, feasible, slack, h_b, h_g, labels[code]
+        u, feasible, slack, h_b, h_g, code, relaxation = solve(kb, kg, spec, m, v, z, v_lead, u_ref)
+        return u, feasible, slack, h_b, h_g, labels[code], relaxation
 
     return solve_one

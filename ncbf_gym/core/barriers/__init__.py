@@ -21,6 +21,7 @@ from ncbf_gym.core.barriers.headway import HEADWAY
 from ncbf_gym.core.barriers.hocbf import HOCBF
 from ncbf_gym.core.barriers.ncbf import NCBF
 from ncbf_gym.core.barriers.none import NONE
+from ncbf_gym.core.barriers.sampled import SAMPLED
 
 __all__ = [
     "Barrier",
@@ -33,5 +34,6 @@ __all__ = [
     "HOCBF",
     "HEADWAY",
     "BRAKING",
+    "SAMPLED",
     "NONE",
 ]

@@ -41,7 +41,9 @@ class Barrier:
             of h per s per N], at speed ``v`` [m/s], gap ``z`` [m] and lead speed
             ``v_lead`` [m/s], for the kernel constants ``m``
             (:class:`~ncbf_gym.core.model.Model`) and the option vector ``k``
-            (float64, length :data:`K_SIZE`, from :attr:`pack`).
+            (float64, length :data:`K_SIZE`, from :attr:`pack`). A sampled-data guard
+            returns any affine row ``(h, b, g)`` of ``b + g u >= 0`` in those places
+            (:mod:`~ncbf_gym.core.barriers.sampled`: ``b = a_max``, ``g = -1/M``, gain 0).
         options: The option names and their defaults (e.g. ``{"time_headway": 1.8}``);
             a default of ``None`` is derived from the parameters by :attr:`pack`.
         pack: ``pack(params, options) -> tuple`` of at most :data:`K_SIZE` floats: the
@@ -50,6 +52,10 @@ class Barrier:
         row: Whether it adds a row to the QP (``False`` only for ``"none"``, which
             reports ``z - a0`` and constrains nothing).
         doc: One line on what it is.
+        always_feasible: For a guard: its row and the input limits are jointly feasible on
+            its whole safe set ``h >= 0`` (proved in docs/design.md). The QP then makes
+            the guard, the input limits and the upper speed limit its hard part, and the
+            barrier row and the lower speed limit soft, with strict priority.
     """
 
     name: str
@@ -59,6 +65,7 @@ class Barrier:
     gain: Callable[[ACCParams, Mapping[str, float | None]], float]
     row: bool = True
     doc: str = ""
+    always_feasible: bool = False
 
     def configure(
         self, params: ACCParams, options: Mapping[str, Any] | None = None
