@@ -10,7 +10,9 @@ this module evaluates them over arrays, for analysis, plots and tests.
 * :func:`hocbf` -- the HOCBF of Xiao & Belta (2019) on ``b = z - a0``, returned as its
   first-order function ``psi1 = b' + p1 b`` (the QP row is ``psi1' + p2 psi1 >= 0``).
 * :func:`headway` -- the time-headway CBF of Ames et al. (2014).
-* :func:`braking_guard` -- the braking-distance guard.
+* :func:`braking_guard` -- the continuous-time braking-distance guard.
+* :func:`sampled_guard` -- the sampled-data braking guard for a declared lead: ``h_b``
+  and the bound ``a_max`` of its row.
 * :func:`clf` -- the CLF ``V = (v - vT)^2`` (eq. 28).
 * :func:`lie` -- any registered barrier by name.
 """
@@ -23,7 +25,7 @@ from typing import NamedTuple
 import numpy as np
 
 from ncbf_gym.core import clf as clf_kernel
-from ncbf_gym.core.barriers import BRAKING, HEADWAY, HOCBF, Barrier, get_barrier
+from ncbf_gym.core.barriers import BRAKING, HEADWAY, HOCBF, SAMPLED, Barrier, get_barrier
 from ncbf_gym.core.barriers.base import K_SIZE, lie_many
 from ncbf_gym.core.model import model_of
 from ncbf_gym.params import ACCParams
@@ -35,6 +37,8 @@ __all__ = [
     "hocbf",
     "headway",
     "braking_guard",
+    "sampled_guard",
+    "SampledGuard",
     "clf",
     "HOCBF_GAINS",
     "HEADWAY_TIME",
@@ -139,6 +143,36 @@ def braking_guard(v, z, v_lead, params: ACCParams, lead_decel: float | None = No
     k = np.zeros(K_SIZE)
     k[0] = params.cd * params.g if lead_decel is None else float(lead_decel)
     return _evaluate(BRAKING.lie, k, v, z, v_lead, params)
+
+
+class SampledGuard(NamedTuple):
+    """The sampled-data guard at a batch of states.
+
+    Attributes:
+        h: ``h_b = z - a0 - L(v, v_lead)`` [m]: the gap left when the ego brakes at
+            ``cd g`` and the lead at ``lead_decel`` until both stop (``>= 0``: safe set).
+        a_max: The row's bound on ``a = u/M`` [m/s^2]: holding ``a <= a_max`` for one
+            period keeps ``z >= a0`` at every instant against the declared lead.
+    """
+
+    h: np.ndarray
+    a_max: np.ndarray
+
+
+def sampled_guard(v, z, v_lead, params: ACCParams, lead_decel: float | None = None) -> SampledGuard:
+    """The sampled-data guard (:mod:`ncbf_gym.core.barriers.sampled`).
+
+    Args:
+        v, z, v_lead: Speeds [m/s], gaps [m] and lead speeds [m/s] (broadcast).
+        params: Model parameters (``dt`` is the hold period).
+        lead_decel: The lead's declared worst-case deceleration [m/s^2]; default ``cd g``.
+
+    Returns:
+        ``SampledGuard(h [m], a_max [m/s^2])``.
+    """
+    k, _ = SAMPLED.configure(params, {"lead_decel": lead_decel})
+    out = _evaluate(SAMPLED.lie, k, v, z, v_lead, params)
+    return SampledGuard(out.h, out.Lf)
 
 
 def clf(v, params: ACCParams) -> Lie:
