@@ -153,10 +153,10 @@ class FilterResult:
         return FilterResult(**values)
 
 
-def _real(name: str, value: object) -> float:
+def _real(name: str, value: object, what: str = "a finite value > 0") -> float:
     real = isinstance(value, (int, float, np.integer, np.floating))
     if isinstance(value, bool) or not (real and np.isfinite(value) and value > 0):
-        raise ConfigError(f"{name}={value!r} is invalid: expected a finite value > 0")
+        raise ConfigError(f"{name}={value!r} is invalid: expected {what}")
     return float(value)
 
 
@@ -228,7 +228,11 @@ class SafetyFilter:
         self.headway_gain = _real("headway_gain", headway_gain)
         self.guard_gain = _real("guard_gain", guard_gain)
         p = self.params
-        self.lead_decel = p.cd * p.g if lead_decel is None else _real("lead_decel", lead_decel)
+        self.lead_decel = (
+            p.cd * p.g
+            if lead_decel is None
+            else _real("lead_decel", lead_decel, "the lead's worst-case deceleration, > 0 [m/s^2]")
+        )
         if barrier_options is not None and not isinstance(barrier_options, Mapping):
             raise ConfigError(
                 f"barrier_options={barrier_options!r} is invalid: expected a dict of options"
