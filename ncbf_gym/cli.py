@@ -10,12 +10,13 @@ Subcommands::
                          [--backend local|ray] [--address A]
     ncbf-gym record      [--env ID] [--policy P] [--out F.gif|F.mp4] [--seed N]
     ncbf-gym bench       [--quick] [--out DIR] [--backends ...]   speed, with the goal ratios
+    ncbf-gym conservatism [--out DIR] [--v0s ...] [--steps N]   the gap each filter keeps
 
 Progress goes to ``logging`` (stderr); the short final summary and the paths written go
 to stdout. Bad arguments and any :class:`~ncbf_gym.errors.NCBFError` end with exit code 2
 and a one-line message, without a traceback. A ``--backend ray`` run in which some tasks
 failed on every attempt writes everything else, lists the failures and ends with exit
-code 1.
+code 1. Ctrl-C during ``conservatism`` ends it with a one-line message and exit code 130.
 """
 
 from __future__ import annotations
@@ -97,6 +98,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_train_benchmark(sub)
     _add_record(sub)
     _add_bench(sub)
+    _add_conservatism(sub)
     return parser
 
 
@@ -604,6 +606,91 @@ def _cmd_bench(args: argparse.Namespace) -> int:
 
 
 _COMMANDS["bench"] = _cmd_bench
+
+
+# ---------------------------------------------------------------------- conservatism
+EXIT_INTERRUPTED = 130
+"""Exit code of a run stopped by Ctrl-C (128 + SIGINT)."""
+
+
+def _add_conservatism(sub) -> None:
+    from ncbf_gym.experiments.conservatism import DEFAULT_STEPS, DEFAULT_V0S
+
+    cons = sub.add_parser(
+        "conservatism",
+        help="the gap each filter keeps: full throttle behind the paper's constant lead",
+        description=(
+            "Run a full-throttle policy from each --v0s (z0 = 100 m) behind a lead at "
+            "13.89 m/s, once behind every filter preset but none, and report per filter the "
+            "minimum gap, the steady gap (and the steps to settle), steps below a0, "
+            "collisions, fallbacks and relaxed steps; write conservatism.json, "
+            "conservatism.md and conservatism.png (gap against time from v0 = 25 m/s)."
+        ),
+    )
+    cons.add_argument(
+        "--out", type=Path, default=Path("results/conservatism"), help="output directory"
+    )
+    cons.add_argument(
+        "--v0s",
+        type=float,
+        nargs="+",
+        default=list(DEFAULT_V0S),
+        metavar="V0",
+        help="start speeds in [0, 30] m/s (default %(default)s)",
+    )
+    cons.add_argument(
+        "--steps",
+        type=_positive_int,
+        default=DEFAULT_STEPS,
+        help="steps per run (default %(default)s; settling can take over 1,200)",
+    )
+
+
+def _cmd_conservatism(args: argparse.Namespace) -> int:
+    from ncbf_gym.experiments.conservatism import (
+        DEFAULT_STEPS,
+        DEFAULT_V0S,
+        run_conservatism,
+        write_conservatism,
+    )
+
+    out = _prepare_out(args.out)
+    command = "ncbf-gym conservatism"
+    if list(args.v0s) != list(DEFAULT_V0S):
+        command += " --v0s " + " ".join(f"{v:g}" for v in args.v0s)
+    if args.steps != DEFAULT_STEPS:
+        command += f" --steps {args.steps}"
+    try:
+        result = run_conservatism(args.v0s, args.steps)
+        paths = write_conservatism(result, out, command)
+    except KeyboardInterrupt:
+        sys.stderr.write(f"{PROG} conservatism: interrupted\n")
+        return EXIT_INTERRUPTED
+    s = result.summary
+    n = len(s["setting"]["v0s"])
+    lines = [
+        f"conservatism: {len(s['filters'])} filters x {n} starts x up to "
+        f"{s['setting']['steps']} steps in {s['seconds']:.1f} s, results in {out}",
+        f"  one sample period at the lead's speed: v_lead dt = {s['sample_margin']:.3f} m",
+    ]
+    for name, f in s["filters"].items():
+        steady = (
+            "none settled"
+            if f["steady_gap_max"] is None
+            else f"{f['steady_gap_max']:.4f} m ({f['settled_runs']}/{n} settled, "
+            f"<= {f['settle_steps_max']} steps)"
+        )
+        lines.append(
+            f"  {name}: min gap {f['min_gap']:.4f} m, steady gap {steady}, "
+            f"{f['collisions']} collisions, {f['below_a0']} steps below a0, "
+            f"{f['fallbacks']} fallbacks, {f['relaxed']} relaxed"
+        )
+    lines += [f"  wrote {path}" for path in paths.values()]
+    _write(lines)
+    return 0
+
+
+_COMMANDS["conservatism"] = _cmd_conservatism
 
 
 def main(argv: Sequence[str] | None = None) -> int:
