@@ -128,7 +128,8 @@ def _add_train_benchmark(sub) -> None:
         "--filter",
         default=None,
         metavar="NAME",
-        help="filter preset: none, ncbf_paper, ncbf (NCBF + braking guard), hocbf, headway "
+        help="filter preset: none, ncbf_paper, ncbf (NCBF soft + sampled guard), ncbf_braking "
+        "(NCBF + the former braking guard), guard (sampled guard alone), hocbf, headway "
         "(default: the config's)",
     )
     train.add_argument(
