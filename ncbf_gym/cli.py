@@ -520,7 +520,11 @@ def _add_bench(sub) -> None:
         default=None,
         metavar="N",
         help="instead of the speed run: N filtered env-steps of random policies and random "
-        "leads, within and beyond the ego's braking capability (soak.json/.md)",
+        "leads per run (soak.json/.md): leads within the ego's braking cd g behind the "
+        "default filter (NCBF + sampled guard), the former default (NCBF + braking guard) "
+        "and the paper's NCBF; leads braking at 1.05-2.5 cd g behind the default filter "
+        "with the default declaration (cd g), with the declared --lead-decel, and behind "
+        "the former default",
     )
     bench.add_argument(
         "--soak-envs",
@@ -528,6 +532,15 @@ def _add_bench(sub) -> None:
         default=1024,
         metavar="N",
         help="environments per round of --soak (default 1024)",
+    )
+    bench.add_argument(
+        "--lead-decel",
+        type=float,
+        default=None,
+        metavar="A",
+        help="declared lead deceleration [m/s^2] of --soak's emergency-braking run: the "
+        "filter's lead_decel and the safe set of its starts (default 2.5 cd g = 9.81, the "
+        "hardest braking of its leads; a finite value > 0)",
     )
 
 
@@ -551,28 +564,31 @@ def _cmd_bench_extras(args: argparse.Namespace, out: Path) -> int:
             )
         lines += [f"  wrote {out / 'solver_table.md'}", f"  wrote {out / 'solver_table.json'}"]
     if args.soak is not None:
-        from ncbf_gym.experiments.soak import run_soak, write_soak
+        from ncbf_gym.experiments.soak import check_lead_decel, run_soak, soak_runs, write_soak
 
-        runs = [
-            {"capability": "within"},
-            {"capability": "beyond"},
-            {"capability": "within", "guard": None},
-        ]
+        if args.lead_decel is not None:  # before the first run
+            check_lead_decel(args.lead_decel, "ncbf-gym bench --lead-decel")
+        t0 = time.perf_counter()
+        runs = soak_runs(args.lead_decel)
         results = [run_soak(args.soak, num_envs=args.soak_envs, **kw) for kw in runs]
         paths = write_soak(results, out)
         for res in results:
             lines.append(
-                f"soak {res['capability']} capability, guard={res['filter']['guard']}: "
-                f"{res['env_steps']} env-steps, {res['collisions']} collisions, "
-                f"{res['violations']} violations, {res['infeasible']} infeasible, "
-                f"{res['fallbacks']} fallbacks, {res['solver_faults']} solver faults"
+                f"soak {res['capability']} capability, guard={res['filter']['guard']}, "
+                f"lead_decel={res['lead_decel']:.4g} m/s^2: {res['env_steps']} env-steps, "
+                f"{res['collisions']} collisions, {res['violations']} steps below a0, "
+                f"{res['infeasible']} infeasible, {res['fallbacks']} fallbacks, "
+                f"{res['relaxed']} relaxed, {res['solver_faults']} solver faults "
+                f"({res['seconds']:.1f} s)"
             )
             sd = res["sampled_data"]
             if sd["env_steps"]:
                 lines.append(
                     f"  between samples ({sd['env_steps']} steps): min gap {sd['min_z']:.3f} m, "
-                    f"min Theta {sd['min_theta']:.4g}, min h_b {sd['min_guard']:.3f} m"
+                    f"min Theta {sd['min_theta']:.4g}, min h_b ({sd['guard']}) "
+                    f"{sd['min_guard']:.4f} m"
                 )
+        lines.append(f"  soak wall time {time.perf_counter() - t0:.1f} s")
         lines += [f"  wrote {path}" for path in paths.values()]
     _write(lines)
     return 0
@@ -583,6 +599,8 @@ def _cmd_bench(args: argparse.Namespace) -> int:
 
     from ncbf_gym.experiments.bench import BenchConfig, run_bench, write_bench
 
+    if args.lead_decel is not None and args.soak is None:
+        raise ConfigError(f"--lead-decel {args.lead_decel!r} applies only to --soak N")
     out = _prepare_out(args.out)
     if args.solver_table or args.soak is not None:
         return _cmd_bench_extras(args, out)
