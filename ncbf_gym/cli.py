@@ -81,8 +81,10 @@ def build_parser() -> argparse.ArgumentParser:
         help="Theorem 2 against the exact QP feasibility over a (v, z) grid",
         description=(
             "Evaluate Theorem 2's condition and the exact feasibility of the NCBF row with "
-            "the input limits, the full paper QP and the guarded QP over v in [0, 40] m/s, "
-            "z in [0, 150] m; write feasibility_map.png, grid.npz and summary.json."
+            "the input limits, the full paper QP, the guarded QP, the hard part of the "
+            "default filter (input limits + upper speed row + sampled guard) and the default "
+            "filter over v in [0, 40] m/s, z in [0, 150] m; write feasibility_map.png, "
+            "grid.npz and summary.json."
         ),
     )
     feas.add_argument(
@@ -93,6 +95,12 @@ def build_parser() -> argparse.ArgumentParser:
     )
     feas.add_argument(
         "--n-z", type=_grid_points, default=301, help="grid points in z (default 301)"
+    )
+    feas.add_argument(
+        "--lead-decel",
+        type=float,
+        default=None,
+        help="the sampled guard's declared lead deceleration [m/s^2] (default cd g)",
     )
     _add_train_benchmark(sub)
     _add_record(sub)
@@ -245,7 +253,7 @@ def _cmd_feasibility(args: argparse.Namespace) -> int:
     t0 = time.perf_counter()
     params = ACCParams()
     logger.info("evaluating the feasibility map on %d x %d points", args.n_v, args.n_z)
-    fmap = feasibility_map(params, n_v=args.n_v, n_z=args.n_z)
+    fmap = feasibility_map(params, n_v=args.n_v, n_z=args.n_z, lead_decel=args.lead_decel)
     summary = fmap.summary()
     paths = {
         "map": plots.fig_feasibility(fmap, out / "feasibility_map.png"),
@@ -259,12 +267,14 @@ def _cmd_feasibility(args: argparse.Namespace) -> int:
         "params": params.to_dict(),
         "grid": {k: summary["grid"][k] for k in ("v_min", "v_max", "n_v", "z_min", "z_max", "n_z")},
         "v_lead": fmap.v_lead,
+        "lead_decel": fmap.lead_decel,
     }
     paths["config"].write_text(yaml.safe_dump(config, sort_keys=False))
     for name, path in paths.items():
         logger.info("wrote %s: %s", name, path)
     t2 = summary["theorem2_vs_exact_input"]
     pos, neg = t2["theta_positive"], t2["theta_negative"]
+    hard, new = summary["hard_part_sampled_guard"], summary["default_filter"]
     _write(
         [
             f"feasibility: {time.perf_counter() - t0:.1f} s, {summary['grid']['points']} "
@@ -274,6 +284,13 @@ def _cmd_feasibility(args: argparse.Namespace) -> int:
             f"  theta < 0: {neg['agree']}/{neg['points']} agree, {neg['disagree']} disagree "
             f"(Theorem 2 false, exact true: {neg['theorem2_false_exact_true']}); "
             f"theta = 0 (undefined): {t2['undefined_theta_zero']}",
+            f"  hard part of the default filter ({hard['rows']}, lead_decel="
+            f"{hard['lead_decel']:g} m/s^2): infeasible at {hard['infeasible_inside']} of "
+            f"{hard['inside_safe_set']} points with h_b >= 0, at {hard['infeasible_outside']} "
+            f"of {hard['outside_safe_set']} with h_b < 0",
+            f"  default filter (NCBF soft + sampled guard): NCBF row relaxed at "
+            f"{new['ncbf_row_relaxed_inside_safe_set']} points with h_b >= 0; feasible "
+            f"where the hard part is except at {new['feasible_differs_from_hard_part']}",
             *(f"  wrote {path}" for path in paths.values()),
         ]
     )

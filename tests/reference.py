@@ -7,6 +7,7 @@ and the documentation (README, the docstrings of ``SafetyFilter``, ``barriers`` 
 QP's fallback), and are computed another way than the package computes them:
 
 * the model's resistance ``Fr(v) = r0 sgn(v) + r1 v + r2 v^2`` (eq. 26);
+* the braking-distance set of the sampled guard, its loss ``L`` by cases in numpy;
 * each barrier function and the CLF as its *value* formula in torch; the Lie triple
   ``(h, Lf h, Lg h)`` is the torch autograd gradient of the value contracted with the
   drift ``f = (-Fr(v)/M, v_lead - v)`` and the input field ``g = (1/M, 0)``;
@@ -75,6 +76,22 @@ def guard_value(v, z, vl, p: ACCParams):
     closing", ``v > v_lead``).
     """
     return z - p.a0 - torch.relu(v - vl) * (v + vl) / (2.0 * p.cd * p.g)
+
+
+def sampled_loss(v, w, beta: float, p: ACCParams) -> np.ndarray:
+    """The largest gap loss [m] of the braking-distance set of the sampled guard.
+
+    The ego (speed ``v``) brakes at ``B = cd g`` and the lead (speed ``w``) at ``beta``
+    [m/s^2], both until they stop: ``L = max(0, v^2/(2B) - w^2/(2 beta))`` if the lead
+    stops first (``v beta >= w B``), else ``(v - w)^2 / (2 (B - beta))`` while closing
+    (``v > w``) and 0 otherwise. The safe set is ``z - a0 - L >= 0``.
+    """
+    v, w = np.asarray(v, dtype=np.float64), np.asarray(w, dtype=np.float64)
+    big_b = p.cd * p.g
+    with np.errstate(divide="ignore", invalid="ignore"):
+        lead_first = np.maximum(0.0, v**2 / (2 * big_b) - w**2 / (2 * beta))
+        ego_first = np.where(v > w, (v - w) ** 2 / (2 * (big_b - beta)), 0.0)
+    return np.where(v * beta >= w * big_b, lead_first, ego_first)
 
 
 def clf_value(v, _z, _vl, p: ACCParams):

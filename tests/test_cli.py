@@ -40,10 +40,28 @@ def test_feasibility_writes_map_grid_and_summary(tmp_path, capsys):
     counts = summary["theorem2_vs_exact_input"]
     assert counts["theta_positive"]["disagree"] == 0
     assert summary["grid"]["points"] == 81 * 61
+    hard = summary["hard_part_sampled_guard"]
+    assert hard["infeasible_inside"] == 0 and hard["inside_safe_set"] > 0
+    assert hard["inside_safe_set"] + hard["outside_safe_set"] == 81 * 61
     with np.load(out / "grid.npz") as grid:
         assert grid["Theta"].shape == (61, 81)
         assert grid["theorem2"].dtype == bool
-    assert "agree" in capsys.readouterr().out
+        assert int(np.sum(grid["hard_part"])) == hard["inside_safe_set"]
+    stdout = capsys.readouterr().out
+    assert "agree" in stdout
+    assert f"infeasible at 0 of {hard['inside_safe_set']} points with h_b >= 0" in stdout
+
+
+def test_feasibility_takes_a_declared_lead_decel(tmp_path, capsys):
+    out = tmp_path / "feas"
+    argv = ["-q", "feasibility", "--out", str(out), "--n-v", "21", "--n-z", "21"]
+    assert main([*argv, "--lead-decel", "9.81"]) == 0
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["hard_part_sampled_guard"]["lead_decel"] == 9.81
+    assert "lead_decel=9.81 m/s^2" in capsys.readouterr().out
+    assert main([*argv, "--lead-decel", "-1"]) == 2
+    err = capsys.readouterr().err
+    assert "lead_decel=-1.0" in err and "Traceback" not in err
 
 
 @pytest.mark.parametrize(

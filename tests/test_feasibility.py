@@ -182,3 +182,48 @@ def test_map_and_functions_reject_bad_input():
         feasibility_map(z_range=(10.0, 5.0))
     with pytest.raises(ConfigError, match="v_lead"):
         feasibility_map(v_lead=-3.0)
+
+
+def test_map_hard_part_is_feasible_exactly_on_the_safe_set(fmap):
+    """The hard part of the default filter (input + upper speed row + sampled guard) on
+    the grid against the hand-written braking-distance set of the declared lead
+    (lead_decel = cd g): feasible at every point of it, infeasible at every point outside."""
+    vv, zz = np.meshgrid(fmap.v, fmap.z)
+    h = zz - P.a0 - ref.sampled_loss(vv, fmap.v_lead, P.cd * P.g, P)
+    np.testing.assert_allclose(fmap.sampled_h, h, rtol=0, atol=1e-12)
+    assert np.sum(h == 0.0) > 100  # the grid line z = a0 for v <= v_lead lies on the boundary
+    assert np.array_equal(fmap.hard_part, h >= 0.0)
+    counts = fmap.summary()["hard_part_sampled_guard"]
+    assert counts["lead_decel"] == P.cd * P.g
+    assert counts["inside_safe_set"] == int(np.sum(h >= 0.0)) > 50_000
+    assert counts["infeasible_inside"] == 0
+    assert counts["infeasible_outside"] == counts["outside_safe_set"] == int(np.sum(h < 0.0))
+    assert counts["inside_safe_set"] + counts["outside_safe_set"] == fmap.Theta.size
+
+
+def test_map_default_filter_is_feasible_where_its_hard_part_is(fmap):
+    """With the NCBF row soft the default filter is infeasible only where its hard part is;
+    it relaxes the row at least where the row and the input limits admit no input."""
+    assert np.array_equal(fmap.default_qp, fmap.hard_part)
+    assert not np.any(fmap.default_relaxed & ~fmap.hard_part)
+    must_relax = fmap.hard_part & ~fmap.exact_input
+    assert must_relax.any()  # 13 points on the default grid
+    assert np.all(fmap.default_relaxed[must_relax])
+    s = fmap.summary()["default_filter"]
+    assert s["feasible_differs_from_hard_part"] == 0
+    inside = int(np.sum(fmap.sampled_h >= 0.0))
+    assert s["ncbf_row_relaxed_inside_safe_set"] + s["ncbf_row_met_inside_safe_set"] == inside
+    arrays = fmap.arrays()
+    assert arrays["hard_part"].dtype == bool and arrays["sampled_h"].shape == fmap.Theta.shape
+
+
+@pytest.mark.parametrize("factor", [2.5, 0.5])
+def test_map_hard_part_for_a_declared_lead_decel(factor):
+    beta = factor * P.cd * P.g
+    small = feasibility_map(P, n_v=81, n_z=61, lead_decel=beta)
+    vv, zz = np.meshgrid(small.v, small.z)
+    h = zz - P.a0 - ref.sampled_loss(vv, small.v_lead, beta, P)
+    np.testing.assert_allclose(small.sampled_h, h, rtol=0, atol=1e-12)
+    assert np.array_equal(small.hard_part, h >= 0.0)
+    counts = small.summary()["hard_part_sampled_guard"]
+    assert counts["lead_decel"] == beta and counts["infeasible_inside"] == 0

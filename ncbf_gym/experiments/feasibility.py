@@ -34,6 +34,12 @@ on a grid together with the exact verdicts of the NCBF row + input limits, of th
 paper QP (+ speed rows) and of the paper QP with the braking guard, and counts how often
 Theorem 2 and the exact test agree.
 
+The default filter (NCBF row soft below the sampled-data guard) can only be infeasible
+where its hard part is: the input limits, the upper speed row and the sampled guard
+(:func:`hard_verdict`). The map decides that hard part too, with the guard's safe set
+``h_b >= 0`` for the declared lead deceleration, and where the default filter relaxes the
+NCBF row.
+
 All functions are vectorised over numpy arrays of states and import no Gymnasium.
 """
 
@@ -58,6 +64,7 @@ __all__ = [
     "theorem2",
     "y_function",
     "exact_verdict",
+    "hard_verdict",
     "feasibility_map",
     "MAX_GRID_POINTS",
 ]
@@ -253,6 +260,46 @@ def exact_verdict(
     return flt.problem(v, z, v_lead, np.zeros_like(v)).feasible
 
 
+def hard_verdict(
+    v: np.ndarray | float,
+    z: np.ndarray | float,
+    v_lead: np.ndarray | float | None = None,
+    params: ACCParams | dict | None = None,
+    *,
+    lead_decel: float | None = None,
+) -> np.ndarray:
+    """Whether the hard part of the default filter admits an input, exactly.
+
+    The hard part is the input limits, the upper speed row and the sampled-data guard
+    ``a <= a_max`` for the declared ``lead_decel``. Its QP is that of
+    ``SafetyFilter("none", guard="sampled")``: no barrier row, and (the guard being always
+    feasible on its safe set, so the spec is soft) the lower speed row lowered by
+    :func:`ncbf_gym.core.qp.relax` to the interval the hard part leaves. The default filter
+    ``SafetyFilter("ncbf", guard="sampled")`` is feasible at exactly the same states: where
+    the hard part leaves an interval, ``relax`` keeps its NCBF row only if it is met
+    somewhere in it, else replaces it by the interval's nearest end; where it leaves none
+    the rows are kept and the QP is infeasible.
+
+    Args:
+        v: Ego speed(s) [m/s], >= 0.
+        z: Gap(s) [m].
+        v_lead: Lead speed(s) [m/s], >= 0; default ``params.vf``.
+        params: ``ACCParams``, a dict of overrides, or ``None`` for the paper's values.
+        lead_decel: The lead's declared worst-case deceleration [m/s^2], > 0; default
+            ``cd g``.
+
+    Returns:
+        Boolean array of the broadcast shape.
+
+    Raises:
+        InputError: On a NaN or infinite state or a negative speed.
+        ConfigError: On an invalid ``lead_decel``.
+    """
+    v, z, v_lead, p = _states(v, z, v_lead, params)
+    flt = SafetyFilter("none", guard="sampled", params=p, lead_decel=lead_decel)
+    return flt.problem(v, z, v_lead, np.zeros_like(v)).feasible
+
+
 # ---------------------------------------------------------------------- the map
 @dataclasses.dataclass(frozen=True)
 class FeasibilityMap:
@@ -274,6 +321,12 @@ class FeasibilityMap:
         exact_input: NCBF row + input limits admit an input.
         paper_qp: The full paper QP (NCBF + input + speed rows) is feasible.
         guarded_qp: The paper QP with the braking guard row added is feasible.
+        lead_decel: The declared lead deceleration of the sampled guard [m/s^2].
+        sampled_h: Sampled-guard value ``h_b`` [m] for ``lead_decel`` (safe set ``>= 0``).
+        hard_part: The hard part of the default filter (input limits + upper speed row +
+            sampled guard) is feasible (:func:`hard_verdict`).
+        default_qp: The default filter (NCBF row soft + sampled guard) is feasible.
+        default_relaxed: The default filter relaxes its NCBF row (False where infeasible).
     """
 
     v: np.ndarray
@@ -290,6 +343,11 @@ class FeasibilityMap:
     exact_input: np.ndarray
     paper_qp: np.ndarray
     guarded_qp: np.ndarray
+    lead_decel: float
+    sampled_h: np.ndarray
+    hard_part: np.ndarray
+    default_qp: np.ndarray
+    default_relaxed: np.ndarray
 
     @property
     def theta(self) -> np.ndarray:
@@ -328,6 +386,20 @@ class FeasibilityMap:
             }
             for i, j in zip(iz, iv, strict=True)
         ]
+
+    def hard_counts(self) -> dict[str, Any]:
+        """Feasibility of the hard part inside and outside the safe set ``h_b >= 0``."""
+        inside = self.sampled_h >= 0.0
+        hard = self.hard_part
+        return {
+            "rows": "input limits + upper speed row + sampled guard",
+            "lead_decel": self.lead_decel,
+            "inside_safe_set": int(inside.sum()),
+            "infeasible_inside": int(np.sum(inside & ~hard)),
+            "outside_safe_set": int(np.sum(~inside)),
+            "infeasible_outside": int(np.sum(~inside & ~hard)),
+            "feasible_outside": int(np.sum(~inside & hard)),
+        }
 
     def summary(self) -> dict[str, Any]:
         """Agreement counts and feasibility counts, as plain Python values (JSON-ready)."""
@@ -392,6 +464,20 @@ class FeasibilityMap:
                 "exact_input": int(self.exact_input.sum()),
                 "paper_qp": int(self.paper_qp.sum()),
                 "guarded_qp": int(self.guarded_qp.sum()),
+                "hard_part": int(self.hard_part.sum()),
+                "default_qp": int(self.default_qp.sum()),
+            },
+            "hard_part_sampled_guard": self.hard_counts(),
+            "default_filter": {
+                "filter": "ncbf (soft) + sampled guard",
+                "feasible": int(self.default_qp.sum()),
+                "feasible_differs_from_hard_part": int(np.sum(self.default_qp != self.hard_part)),
+                "ncbf_row_relaxed_inside_safe_set": int(
+                    np.sum(self.default_relaxed & (self.sampled_h >= 0.0))
+                ),
+                "ncbf_row_met_inside_safe_set": int(
+                    np.sum(self.default_qp & ~self.default_relaxed & (self.sampled_h >= 0.0))
+                ),
             },
             "inside_Theta_nonnegative": {
                 "points": int(inner.sum()),
@@ -417,6 +503,11 @@ class FeasibilityMap:
             "exact_input": self.exact_input,
             "paper_qp": self.paper_qp,
             "guarded_qp": self.guarded_qp,
+            "lead_decel": np.asarray(self.lead_decel),
+            "sampled_h": self.sampled_h,
+            "hard_part": self.hard_part,
+            "default_qp": self.default_qp,
+            "default_relaxed": self.default_relaxed,
         }
 
 
@@ -445,6 +536,7 @@ def feasibility_map(
     n_v: int = 401,
     n_z: int = 301,
     v_lead: float | None = None,
+    lead_decel: float | None = None,
 ) -> FeasibilityMap:
     """Theorem 2 and the exact verdicts on a ``(v, z)`` grid.
 
@@ -455,12 +547,14 @@ def feasibility_map(
         n_v: Number of speeds, in ``[2, MAX_GRID_POINTS]``.
         n_z: Number of gaps, in ``[2, MAX_GRID_POINTS]``.
         v_lead: Constant lead speed [m/s], >= 0; default ``params.vf``.
+        lead_decel: The lead's declared worst-case deceleration of the sampled guard
+            [m/s^2], > 0; default ``cd g``.
 
     Returns:
         A :class:`FeasibilityMap`.
 
     Raises:
-        ConfigError: On an invalid grid or lead speed.
+        ConfigError: On an invalid grid, lead speed or lead deceleration.
     """
     p = ACCParams.coerce(params)
     for name, rng in (("v_range", v_range), ("z_range", z_range)):
@@ -474,9 +568,12 @@ def feasibility_map(
     if not (np.isfinite(v_lead) and v_lead >= 0):
         raise ConfigError(f"v_lead={v_lead!r} is invalid: expected a finite value >= 0 [m/s]")
     v_lead = float(v_lead)
+    default = SafetyFilter("ncbf", guard="sampled", params=p, lead_decel=lead_decel)
+    lead_decel = default.lead_decel
     vv, zz = np.meshgrid(v_axis, z_axis)
     t2 = theorem2(vv, zz, v_lead, p)
     y = y_function(vv, zz, v_lead, p)
+    new = default.certify(vv, zz, np.full_like(vv, v_lead), np.zeros_like(vv))
     return FeasibilityMap(
         v=v_axis,
         z=z_axis,
@@ -492,4 +589,9 @@ def feasibility_map(
         exact_input=exact_verdict(vv, zz, v_lead, p),
         paper_qp=exact_verdict(vv, zz, v_lead, p, speed=True),
         guarded_qp=exact_verdict(vv, zz, v_lead, p, speed=True, guard=True),
+        lead_decel=lead_decel,
+        sampled_h=barriers.sampled_guard(vv, zz, v_lead, p, lead_decel=lead_decel).h,
+        hard_part=hard_verdict(vv, zz, v_lead, p, lead_decel=lead_decel),
+        default_qp=np.asarray(new.feasible),
+        default_relaxed=np.asarray(new.relaxed) & np.asarray(new.feasible),
     )

@@ -270,12 +270,16 @@ def fig_gap_speed(runs: Mapping[str, Run], params: ACCParams, path: str | Path) 
 
 
 def fig_feasibility(fmap: FeasibilityMap, path: str | Path) -> Path:
-    """The feasibility map: four verdicts over ``(v, z)`` with the boundaries drawn in.
+    """The feasibility map: six verdicts over ``(v, z)`` with the boundaries drawn in.
 
     Panels: Theorem 2 as written (``theta = 0`` has no verdict), the exact test of the
-    NCBF row + input limits (disagreements with Theorem 2 marked), the full paper QP, and
-    the paper QP with the braking guard. Each shows the curve ``Theta = 0`` and the line
-    ``z = a0``; the guard panel also ``h_b = 0``.
+    NCBF row + input limits (disagreements with Theorem 2 marked), the full paper QP, the
+    paper QP with the braking guard, the hard part of the default filter (input limits +
+    upper speed row + sampled guard) and the default filter itself (NCBF row met, relaxed,
+    or the QP infeasible; zoomed onto ``v_lead +- 5 m/s``, ``z`` in ``[a0 - 5, a0 + 10] m``,
+    widened to every relaxed point). The NCBF panels show the curve ``Theta = 0``, every panel the
+    line ``z = a0``, the guard panels their ``h_b = 0``. The hard part's counts inside and
+    outside the sampled guard's safe set are in its title and in the figure's title.
 
     Args:
         fmap: What :func:`ncbf_gym.experiments.feasibility.feasibility_map` returned.
@@ -283,40 +287,94 @@ def fig_feasibility(fmap: FeasibilityMap, path: str | Path) -> Path:
     """
     a0 = fmap.params.a0
     vv, zz = np.meshgrid(fmap.v, fmap.z)
-    cmap = ListedColormap(["#d9534f", "#5cb85c", "#bbbbbb"])  # infeasible, feasible, undefined
+    # 0 infeasible, 1 feasible, 2 undefined, 3 feasible with the NCBF row relaxed
+    colors = {0: "#d9534f", 1: "#5cb85c", 2: "#bbbbbb", 3: "#f0c419"}
+    cmap = ListedColormap([colors[k] for k in range(4)])
     t2_img = np.where(fmap.theorem2_defined, fmap.theorem2.astype(float), 2.0)
+    default_img = np.where(fmap.default_relaxed, 3.0, fmap.default_qp.astype(float))
     disagree = fmap.theorem2_defined & (fmap.theorem2 != fmap.exact_input)
+    hard = fmap.hard_counts()
+    relaxed = int(np.sum(fmap.default_relaxed & (fmap.sampled_h >= 0.0)))
+    beta = f"{fmap.lead_decel:.4g}"
     panels = [
-        ("Theorem 2 (as written)", t2_img),
-        ("exact: NCBF row + input limits", fmap.exact_input.astype(float)),
-        ("exact: paper QP (NCBF + input + speed)", fmap.paper_qp.astype(float)),
-        ("exact: paper QP + braking guard", fmap.guarded_qp.astype(float)),
+        ("Theorem 2 (as written)", t2_img, True),
+        ("exact: NCBF row + input limits", fmap.exact_input.astype(float), True),
+        ("exact: paper QP (NCBF + input + speed)", fmap.paper_qp.astype(float), True),
+        ("exact: paper QP + braking guard", fmap.guarded_qp.astype(float), True),
+        (
+            "exact: hard part of the default filter\n(input + upper speed + sampled guard): "
+            f"{hard['infeasible_inside']} of {hard['inside_safe_set']:,} in $h_b \\geq 0$ "
+            "infeasible",
+            fmap.hard_part.astype(float),
+            False,
+        ),
+        (
+            "exact: default filter (NCBF soft + sampled guard), zoom:\n"
+            f"NCBF row relaxed at {relaxed:,} of {hard['inside_safe_set']:,} points in "
+            "$h_b \\geq 0$",
+            default_img,
+            True,
+        ),
     ]
-    fig = _figure((11.0, 8.5))
-    axes = fig.subplots(2, 2, squeeze=False)
-    for ax, (title, img) in zip(axes.flat, panels, strict=True):
+    fig = _figure((15.0, 9.0))
+    axes = fig.subplots(2, 3, squeeze=False)
+    for ax, (title, img, ncbf) in zip(axes.flat, panels, strict=True):
         ax.pcolormesh(
-            vv, zz, img, cmap=cmap, vmin=-0.5, vmax=2.5, shading="nearest", rasterized=True
+            vv, zz, img, cmap=cmap, vmin=-0.5, vmax=3.5, shading="nearest", rasterized=True
         )
-        ax.contour(vv, zz, fmap.Theta, levels=[0.0], colors="k", linewidths=1.2)
+        if ncbf:
+            ax.contour(vv, zz, fmap.Theta, levels=[0.0], colors="k", linewidths=1.2)
         ax.axhline(a0, color="b", ls="--", lw=1.0)
-        ax.set(title=title, xlabel="v [m/s]", ylabel="z [m]")
+        ax.set(xlabel="v [m/s]", ylabel="z [m]")
+        ax.set_title(title, fontsize=10)
     if np.any(disagree):
         axes[0, 1].plot(vv[disagree], zz[disagree], ".", color="orange", ms=1.5)
-    axes[1, 1].contour(
+    axes[1, 0].contour(
         vv, zz, fmap.guard_h, levels=[0.0], colors="m", linewidths=1.2, linestyles="-."
     )
+    for ax in axes[1, 1:]:
+        ax.contour(vv, zz, fmap.sampled_h, levels=[0.0], colors="c", linewidths=1.6)
+    # The NCBF row is relaxed near where the guard's boundary meets z = a0 (v = v_lead):
+    # zoom onto that corner, widened to take in every relaxed point.
+    v_box = [fmap.v_lead - 5.0, fmap.v_lead + 5.0]
+    z_box = [a0 - 5.0, a0 + 10.0]
+    relaxed_mask = fmap.default_relaxed
+    if np.any(relaxed_mask):
+        pad_v, pad_z = 2 * (fmap.v[1] - fmap.v[0]), 2 * (fmap.z[1] - fmap.z[0])
+        rv, rz = vv[relaxed_mask], zz[relaxed_mask]
+        v_box = [min(v_box[0], rv.min() - pad_v), max(v_box[1], rv.max() + pad_v)]
+        z_box = [min(z_box[0], rz.min() - pad_z), max(z_box[1], rz.max() + pad_z)]
+    axes[1, 2].set(
+        xlim=(max(fmap.v[0], v_box[0]), min(fmap.v[-1], v_box[1])),
+        ylim=(max(fmap.z[0], z_box[0]), min(fmap.z[-1], z_box[1])),
+    )
     handles = [
-        Patch(color="#5cb85c", label="feasible / condition holds"),
-        Patch(color="#d9534f", label="infeasible / condition fails"),
-        Patch(color="#bbbbbb", label=r"undefined ($\theta = 0$)"),
+        Patch(color=colors[1], label="feasible / condition holds"),
+        Patch(color=colors[0], label="infeasible / condition fails"),
+        Patch(color=colors[2], label=r"undefined ($\theta = 0$)"),
+        Patch(color=colors[3], label="feasible, NCBF row relaxed"),
         Line2D([], [], color="k", label=r"$\Theta = 0$"),
         Line2D([], [], color="b", ls="--", label=f"$z = a_0$ = {a0:g} m"),
-        Line2D([], [], color="m", ls="-.", label=r"guard $h_b = 0$"),
+        Line2D([], [], color="m", ls="-.", label=r"braking guard $h_b = 0$"),
+        Line2D(
+            [],
+            [],
+            color="c",
+            lw=1.6,
+            label=(
+                rf"sampled guard $h_b = 0$ ($\beta$ = {beta} m/s$^2$): inside "
+                f"{hard['inside_safe_set']:,} points, {hard['infeasible_inside']} infeasible; "
+                f"outside {hard['outside_safe_set']:,}, {hard['infeasible_outside']:,} infeasible"
+            ),
+        ),
         Line2D([], [], color="orange", marker=".", ls="", label="differs from Theorem 2"),
     ]
-    fig.legend(handles=handles, loc="outside lower center", ncols=4, fontsize=8)
-    fig.suptitle(f"Feasibility over (v, z), lead at {fmap.v_lead:g} m/s, K = {fmap.params.K:g}")
+    fig.legend(handles=handles, loc="outside lower center", ncols=3, fontsize=8)
+    fig.suptitle(
+        f"Feasibility over (v, z), lead at {fmap.v_lead:g} m/s, K = {fmap.params.K:g}; "
+        f"hard part of the default filter: {hard['infeasible_inside']} infeasible of "
+        f"{hard['inside_safe_set']:,} points in the safe set $h_b \\geq 0$"
+    )
     return _save(fig, path)
 
 
