@@ -3,7 +3,7 @@
 Subcommands::
 
     ncbf-gym reproduce   [--out DIR]     the paper's Section V: figures, CSV, summary
-    ncbf-gym feasibility [--out DIR]     Theorem 2 against the exact QP over (v, z)
+    ncbf-gym feasibility [--out DIR] [--lead-decel B]   Theorem 2, the exact QPs, the hard part
     ncbf-gym train       [--config F] [--filter NAME] [--timesteps N] [--out DIR]
                          [--seeds N] [--backend local|ray] [--address A]
     ncbf-gym benchmark   [--config F] [--out DIR] [--quick] [--agents ...] [--seeds N]
