@@ -173,15 +173,17 @@ def _check_active(active, sol, i, a, free, tight) -> None:
     if abs(a - free) > 1e-9 * max(1.0, abs(free)):
         assert active in tight, (active, tight, a, free)
         return
+    # Moved by no more than round-off (e.g. a subnormal reference clamped onto a bound at
+    # 0): "none" or the row it touched.
     if qp.clf is None:
-        assert active == "none", active
+        assert active == "none" or active in tight, (active, tight)
         return
     w, e = qp.clf[0][i], qp.clf[1][i]
     pull = w * qp.a_ref[i] + e
     if abs(pull) > 1e-12 * (abs(w * qp.a_ref[i]) + abs(e)) + 1e-12:
-        assert active == ("clf" if pull > 0 else "none"), (active, pull)
+        assert active == ("clf" if pull > 0 else "none") or active in tight, (active, pull)
     else:  # the CLF row exactly at the reference: round-off decides
-        assert active in ("clf", "none"), active
+        assert active in ("clf", "none") or active in tight, active
 
 
 @pytest.fixture(scope="module")
