@@ -21,7 +21,15 @@ QP's fallback), and are computed another way than the package computes them:
   the derivative of the (convex) cost with the optimal slack ``max(0, w a + e)``. No
   closed-form bound ``-b/c`` or clamp is used;
 * the documented fallback of an infeasible QP, from its description in words (see
-  :func:`solve`).
+  :func:`solve`);
+* for the sampled-data guard: the safe set's gap loss by its hand formula
+  (:func:`braking_loss`) and as the largest loss over time (:func:`braking_loss_brute`),
+  the minimum gap of the guard's comparison trajectory over a time grid and the
+  breakpoints of the motions (:func:`comparison_min_gap`), the guard's bound by bisection
+  on it (:func:`max_accel_brute`), the ego's motion by scipy's DOP853
+  (:func:`ego_motion`) and the lead's in closed form (:func:`lead_motion`);
+* a lexicographic minimum over candidate points by enumeration (:func:`lexicographic`),
+  for the strict priority of the rows below the sampled guard.
 """
 
 from __future__ import annotations
@@ -30,6 +38,7 @@ import dataclasses
 
 import numpy as np
 import torch
+from scipy.integrate import solve_ivp
 
 from ncbf_gym import ACCParams, SafetyFilter
 
@@ -523,3 +532,185 @@ def matrices(sol: Solution, i: int):
     P = np.diag([2.0, 2.0 * qp.p])
     q = np.array([-2.0 * qp.a_ref[i], 0.0])
     return P, q, np.array(G, dtype=np.float64), np.array(h, dtype=np.float64)
+
+
+# ---------------------------------------------------------------------- the sampled guard
+def braking_loss(v, w, big_b: float, beta: float) -> np.ndarray:
+    """The safe set's gap loss ``L(v, w)`` [m], by the hand formula of the guard's
+    declaration: the ego (speed ``v``) brakes at ``big_b`` and the lead (speed ``w``) at
+    ``beta`` [m/s^2] until both stop::
+
+        L = max(0, v^2/(2B) - w^2/(2 beta))   if v beta >= w B   (the lead stops first)
+        L = (v - w)^2 / (2 (B - beta))         elif v > w          (the ego stops first)
+        L = 0                                  otherwise
+
+    :func:`braking_loss_brute` checks it against the largest loss over a time grid.
+    """
+    v, w = (np.asarray(x, dtype=np.float64) for x in np.broadcast_arrays(v, w))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        lead_first = np.maximum(0.0, v * v / (2.0 * big_b) - w * w / (2.0 * beta))
+        ego_first = np.where(v > w, (v - w) ** 2 / (2.0 * (big_b - beta)), 0.0)
+    return np.where(v * beta >= w * big_b, lead_first, ego_first)
+
+
+def lead_motion(w, accel, t):
+    """Distance [m] and speed [m/s] after ``t`` [s] of a car at speed ``w`` [m/s] under the
+    constant acceleration ``accel`` [m/s^2], its speed clipped at 0 (it cannot reverse:
+    once stopped it stays). ``w`` and ``accel`` broadcast against ``t``."""
+    w, accel = (np.asarray(x, dtype=np.float64) for x in np.broadcast_arrays(w, accel))
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        stop = np.where(accel < 0, w / -accel, np.inf)  # when it stops [s]
+    moving = np.minimum(np.asarray(t, dtype=np.float64), stop)  # time in motion [s]
+    return moving * (w + 0.5 * accel * moving), np.maximum(w + accel * moving, 0.0)
+
+
+def _hold_then_brake(v, a, dt, big_b, t):
+    """Distance [m] and speed [m/s] at ``t`` of the comparison ego: the acceleration ``a``
+    held for ``dt`` (its speed clipped at 0), then braking at ``big_b`` until it stops."""
+    first_x, first_v = lead_motion(v, a, np.minimum(t, dt))
+    _, end_v = lead_motion(v, a, dt)
+    then_x, then_v = lead_motion(end_v, -big_b, np.maximum(t - dt, 0.0))
+    return first_x + then_x, np.where(t > dt, then_v, first_v)
+
+
+def comparison_min_gap(z, v, w, a, dt, big_b, beta, grid: int = 4001) -> np.ndarray:
+    """The smallest gap [m] of the comparison trajectory from ``(v, z, w)``: the ego holds
+    ``a`` [m/s^2] for ``dt`` [s] (its speed clipped at 0), then brakes at ``big_b`` until
+    it stops; the lead brakes at ``beta`` until it stops. Batched over states (arrays of
+    one shape ``(n,)``).
+
+    The gap is minimised over a grid of ``grid`` times up to when both are at rest, plus
+    the breakpoints (the ego's stop in the period, ``dt``, the ego's and the lead's stops)
+    and, in each piece between them (constant accelerations: speeds linear in t), the time
+    the speeds meet (where the gap of the piece is stationary), if it lies inside.
+    """
+    z, v, w, a = (np.asarray(x, dtype=np.float64) for x in np.broadcast_arrays(z, v, w, a))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ego_stop_in = np.where((a < 0) & (v + a * dt <= 0), v / np.abs(a), dt)
+        v1 = np.maximum(0.0, v + a * dt)
+        ego_stop = dt + v1 / big_b
+        lead_stop = w / beta
+    end = np.maximum(ego_stop, lead_stop)
+    breaks = np.stack([np.zeros_like(v), ego_stop_in, np.full_like(v, dt), ego_stop, lead_stop], 1)
+    breaks = np.sort(np.minimum(breaks, end[:, None]), axis=1)
+    # Where the relative speed crosses 0 inside a piece (linear there: exact interpolation).
+    t0, t1 = breaks[:, :-1], breaks[:, 1:]
+
+    def rel_speed(t):
+        return (
+            lead_motion(w[:, None], -beta, t)[1]
+            - _hold_then_brake(v[:, None], a[:, None], dt, big_b, t)[1]
+        )
+
+    r0, r1 = rel_speed(t0), rel_speed(t1)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        meet = np.where((r0 * r1 < 0) & (t1 > t0), t0 + (t1 - t0) * r0 / (r0 - r1), 0.0)
+    times = np.concatenate(
+        [np.linspace(0.0, 1.0, grid)[None, :] * end[:, None], breaks, meet], axis=1
+    )
+    ego_x = _hold_then_brake(v[:, None], a[:, None], dt, big_b, times)[0]
+    lead_x = lead_motion(w[:, None], -beta, times)[0]
+    return np.min(z[:, None] + lead_x - ego_x, axis=1)
+
+
+def braking_loss_brute(v, w, big_b: float, beta: float, grid: int = 4001) -> np.ndarray:
+    """``L(v, w)`` [m] as the largest loss of gap over time when both brake to a stop
+    (:func:`comparison_min_gap` with no hold period)."""
+    v, w = (np.asarray(x, dtype=np.float64).ravel() for x in np.broadcast_arrays(v, w))
+    return -comparison_min_gap(np.zeros_like(v), v, w, -big_b, 0.0, big_b, beta, grid)
+
+
+def max_accel_brute(z, v, w, a0, dt, big_b, beta, floor: float, grid: int = 4001):
+    """The largest ``a`` [m/s^2] whose comparison trajectory (:func:`comparison_min_gap`)
+    keeps the gap ``>= a0`` [m], by bisection on ``a`` (the ego's position at every time
+    is nondecreasing in ``a``, so "the gap stays >= a0" holds below a threshold); ``-inf``
+    where it fails already at ``floor``. Batched over states."""
+    z, v, w = (np.asarray(x, dtype=np.float64).ravel() for x in np.broadcast_arrays(z, v, w))
+
+    def ok(a):
+        return comparison_min_gap(z, v, w, a, dt, big_b, beta, grid) >= a0
+
+    lo = np.full(z.shape, float(floor))
+    # Holding a for dt moves the ego v dt + a dt^2/2 while the lead moves at most w dt.
+    hi = np.maximum(2.0 * (z + w * dt - a0) / dt**2, lo) + 1.0
+    assert not np.any(ok(hi)), "the upper bracket holds"
+    good = ok(lo)
+    for _ in range(BISECTIONS):
+        mid = lo + 0.5 * (hi - lo)
+        if np.all((mid == lo) | (mid == hi)):
+            break
+        fine = ok(mid)
+        lo = np.where(fine, mid, lo)
+        hi = np.where(fine, hi, mid)
+    return np.where(good, lo, -np.inf)
+
+
+def ego_motion(v0: float, u: float, p: ACCParams, times) -> tuple[np.ndarray, np.ndarray]:
+    """Distance [m] and speed [m/s] of the ego at ``times`` [s] under the constant input
+    ``u`` [N]: ``M v' = u - (r0 + r1 v + r2 v^2)`` while ``v > 0``, integrated by scipy's
+    DOP853 (rtol = atol = 1e-12) up to a terminal event at ``v = 0``; at rest it stays
+    while ``u <= r0`` (static friction) and starts otherwise."""
+    times = np.asarray(times, dtype=np.float64)
+    if v0 <= 0.0 and u <= p.r0:
+        return np.zeros_like(times), np.zeros_like(times)
+
+    def rhs(_t, y):
+        v = y[0]
+        return [(u - (p.r0 + p.r1 * v + p.r2 * v * v)) / p.M, v]
+
+    def stops(_t, y):
+        return y[0]
+
+    stops.terminal, stops.direction = True, -1
+    t_end = float(np.max(times))
+    sol = solve_ivp(
+        rhs,
+        (0.0, t_end),
+        [v0, 0.0],
+        method="DOP853",
+        rtol=1e-12,
+        atol=1e-12,
+        events=stops,
+        dense_output=True,
+    )
+    assert sol.success, sol.message
+    t_stop = sol.t[-1]
+    assert sol.status == 0 or u <= p.r0, "stopped with a drive above the friction"
+    y = sol.sol(np.minimum(times, t_stop))
+    moving = times < t_stop
+    return np.where(moving, y[1], sol.y[1, -1]), np.where(moving, np.maximum(y[0], 0.0), 0.0)
+
+
+def lexicographic(points, objectives, slope):
+    """The lexicographic minimiser over a set of candidate points, by enumeration.
+
+    Among ``points`` (1-D), keeps those where ``objectives[0]`` is minimal (exactly: a
+    violation ``max(0, .)`` is exactly 0 where it is met, and where it is not, its least
+    value is at one point), among them those where ``objectives[1]`` is, and so on (each
+    objective is convex, so what is kept is the grid of an interval); then returns the
+    least-cost point of what is left, for a convex cost given by its ``slope``: the first
+    point after which the slope at the midpoints of the sorted points is ``>= 0``.
+    (Between two points the cost changes by the slope at their midpoint times their
+    distance, exactly for a quadratic; the slope has none of the cancellation of the
+    cost's values near a flat minimum.)
+
+    Args:
+        points: Candidate points (here accelerations [m/s^2]).
+        objectives: Functions of the points, minimised in this order (violations, >= 0).
+        slope: The derivative of the final, convex cost.
+
+    Returns:
+        ``(point, minima)``: the minimiser and the minimum of each objective over the
+        points kept before it.
+    """
+    pts = np.asarray(points, dtype=np.float64)
+    if np.any(pts[1:] < pts[:-1]):
+        pts = np.sort(pts)
+    minima = []
+    for f in objectives:
+        val = f(pts)
+        best = float(np.min(val))
+        minima.append(best)
+        pts = pts[val <= best]
+    falling = slope(0.5 * (pts[:-1] + pts[1:])) < 0.0
+    return float(pts[np.count_nonzero(falling)]), minima
