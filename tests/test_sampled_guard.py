@@ -52,16 +52,16 @@ A_MAX_TOL = 1e-9
 it is exact up to round-off (measured 2e-13)."""
 
 
-def h_b(v, z, w, beta):
+def h_b(v, z, w, beta, p: ACCParams = P):
     """``h_b = z - a0 - L(v, w)`` [m] by the hand formula (:func:`reference.braking_loss`)."""
-    return z - P.a0 - ref.braking_loss(v, w, B, beta)
+    return z - p.a0 - ref.braking_loss(v, w, p.cd * p.g, beta)
 
 
-def safe_gap(v, w, beta, slack):
+def safe_gap(v, w, beta, slack, p: ACCParams = P):
     """The gap ``a0 + L + slack`` [m], raised to the next float until ``h_b >= 0`` by the
     hand formula where rounding leaves it below (``slack = 0``: on the boundary)."""
-    z = P.a0 + float(ref.braking_loss(v, w, B, beta)) + slack
-    while h_b(v, z, w, beta) < 0.0:
+    z = p.a0 + float(ref.braking_loss(v, w, p.cd * p.g, beta)) + slack
+    while h_b(v, z, w, beta, p) < 0.0:
         z = math.nextafter(z, math.inf)
     return z
 
@@ -171,7 +171,7 @@ def test_the_filtered_step_stays_in_the_declared_safe_set_many():
 
 
 # ---------------------------------------------------------------------- a_max
-def guard_states(n: int, seed: int, beta: float):
+def guard_states(n: int, seed: int, beta: float, p: ACCParams = P):
     """``n`` states: on the safe set's boundary (``h_b = 0``), just inside it (within the
     guard's margin and above), anywhere (some outside it), at rest and with a lead at
     rest; ``(v, z, w)``."""
@@ -182,48 +182,58 @@ def guard_states(n: int, seed: int, beta: float):
     slack = rng.choice([0.0, 1e-9, 5e-7, 1e-6, 1e-3], n) + np.where(
         rng.uniform(size=n) < 0.3, rng.exponential(5.0, n), 0.0
     )
-    z = np.array([safe_gap(v[i], w[i], beta, slack[i]) for i in range(n)])
+    z = np.array([safe_gap(v[i], w[i], beta, slack[i], p) for i in range(n)])
     anywhere = rng.uniform(size=n) < 0.3
-    z[anywhere] = rng.uniform(P.a0 - 2.0, 150.0, anywhere.sum())
+    z[anywhere] = rng.uniform(p.a0 - 2.0, 150.0, anywhere.sum())
     return v, z, w
 
 
-def check_a_max(n: int, seed: int, beta: float) -> float:
+def check_a_max(n: int, seed: int, beta: float, p: ACCParams = P) -> float:
     """``sampled_guard(...).a_max`` and the raw :func:`max_accel` against
     :func:`reference.max_accel_brute`; returns the worst error [m/s^2]."""
-    v, z, w = guard_states(n, seed, beta)
-    guard = sampled_guard(v, z, w, P, lead_decel=beta)
-    hb = h_b(v, z, w, beta)
+    big_b = p.cd * p.g
+    v, z, w = guard_states(n, seed, beta, p)
+    guard = sampled_guard(v, z, w, p, lead_decel=beta)
+    hb = h_b(v, z, w, beta, p)
     np.testing.assert_array_equal(guard.h >= 0.0, hb >= 0.0)
     np.testing.assert_allclose(guard.h, hb, rtol=0.0, atol=1e-12)
     # The package's bound: the gap kept >= a0 + GAP_MARGIN; at least -B on the safe set
     # (maximum braking is admissible there); at least FLOOR everywhere.
-    brute = ref.max_accel_brute(z, v, w, P.a0 + GAP_MARGIN, P.dt, B, beta, FLOOR)
-    expected = np.maximum(np.where(hb >= 0.0, np.maximum(brute, -B), brute), FLOOR)
+    brute = ref.max_accel_brute(z, v, w, p.a0 + GAP_MARGIN, p.dt, big_b, beta, FLOOR)
+    expected = np.maximum(np.where(hb >= 0.0, np.maximum(brute, -big_b), brute), FLOOR)
     err = np.abs(guard.a_max - expected)
     assert np.all(err <= A_MAX_TOL * np.maximum(1.0, np.abs(expected))), np.max(err)
     # The raw bound for the gap >= a0 itself (no margin, no clamp; compared above FLOOR).
-    m = model_of(P)
-    raw = np.array([max_accel(v[i], z[i], w[i], m, beta, P.dt, P.a0) for i in range(n)])
-    brute0 = ref.max_accel_brute(z, v, w, P.a0, P.dt, B, beta, FLOOR)
+    m = model_of(p)
+    raw = np.array([max_accel(v[i], z[i], w[i], m, beta, p.dt, p.a0) for i in range(n)])
+    brute0 = ref.max_accel_brute(z, v, w, p.a0, p.dt, big_b, beta, FLOOR)
     raw_err = np.abs(np.maximum(raw, FLOOR) - np.maximum(brute0, FLOOR))
     assert np.all(raw_err <= A_MAX_TOL * np.maximum(1.0, np.abs(brute0))), np.max(raw_err)
     # On the safe set the clamp is what makes maximum braking admissible.
-    assert np.all(guard.a_max[hb >= 0.0] >= -B)
+    assert np.all(guard.a_max[hb >= 0.0] >= -big_b)
     return float(max(np.max(err), np.max(raw_err)))
 
 
 @pytest.mark.parametrize("k", [0.3, 1.0, 3.0])
 def test_a_max_is_the_brute_force_largest_safe_acceleration(k):
     err = check_a_max(40, seed=int(10 * k), beta=k * B)
-    logger.info("a_max, lead_decel = %g cd g: worst error %.3g m/s^2", k, err)
+    logger.info("a_max, lead_decel = %.10g cd g: worst error %.3g m/s^2", k, err)
 
 
 @pytest.mark.slow
 @pytest.mark.parametrize("k", [0.3, 0.5, 1.0 - 1e-9, 1.0, 1.0 + 1e-9, 2.0, 3.0])
 def test_a_max_is_the_brute_force_largest_safe_acceleration_many(k):
     err = check_a_max(300, seed=100 + int(10 * k), beta=k * B)
-    logger.info("a_max, lead_decel = %g cd g: worst error %.3g m/s^2", k, err)
+    logger.info("a_max, lead_decel = %.10g cd g: worst error %.3g m/s^2", k, err)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("overrides", [{"dt": 0.02}, {"dt": 1.0}, {"cd": 0.8}, {"a0": 2.0}])
+@pytest.mark.parametrize("k", [0.3, 1.0, 3.0])
+def test_a_max_is_the_brute_force_largest_safe_acceleration_other_params(overrides, k):
+    p = ACCParams(**overrides)
+    err = check_a_max(150, seed=200 + int(10 * k), beta=k * p.cd * p.g, p=p)
+    logger.info("a_max, %s, lead_decel = %g cd g: worst error %.3g m/s^2", overrides, k, err)
 
 
 # ---------------------------------------------------------------------- lead_decel
