@@ -242,7 +242,9 @@ BAD_LEAD_DECEL = [0, 0.0, -1, -1.0, math.nan, math.inf, -math.inf, "3", True]
 
 @pytest.mark.parametrize("value", BAD_LEAD_DECEL)
 def test_lead_decel_is_validated(value):
-    match = re.escape(f"lead_decel={value!r} is invalid: expected a finite value > 0")
+    match = re.escape(
+        f"lead_decel={value!r} is invalid: expected the lead's worst-case deceleration, > 0 [m/s^2]"
+    )
     with pytest.raises(ConfigError, match=match):
         SafetyFilter(lead_decel=value)
     with pytest.raises(ConfigError, match=match):
