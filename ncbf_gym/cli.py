@@ -229,7 +229,7 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
         lines.append(
             f"  filter check (full throttle, {name}): {c['collisions']}/{c['episodes']} "
             f"episodes collided, {c['violations']} below a0, "
-            f"{c['infeasible_steps']} infeasible steps"
+            f"{c['infeasible_steps']} infeasible steps, {c['relaxed_steps']} relaxed steps"
         )
     lines += [f"  wrote {path}" for path in paths.values()]
     _write(lines)

@@ -29,6 +29,7 @@ def test_reproduce_writes_everything(tmp_path, capsys):
     assert summary["overall"]["gap_never_below_a0"] is True
     stdout = capsys.readouterr().out
     assert "steady gap" in stdout and str(out) in stdout
+    assert "filter check (full throttle, guard=sampled)" in stdout  # the default guard's row
 
 
 def test_feasibility_writes_map_grid_and_summary(tmp_path, capsys):

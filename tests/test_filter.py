@@ -182,14 +182,28 @@ def _collision_fraction(params, guard, n_starts: int = 3001):
     return collided.mean(), below.mean(), v0[collided]
 
 
-def test_paper_ncbf_alone_is_not_a_safe_filter_but_the_braking_guard_is(params):
+def _relaxed_steps(params, guard, n_starts: int = 301) -> int:
+    """The relaxed steps of ``filter_check``'s episode from a grid of v(0) in [0, 30] m/s."""
+    flt = SafetyFilter("ncbf", guard=guard, params=params)
+    v, z = np.linspace(0.0, 30.0, n_starts), np.full(n_starts, params.z0)
+    relaxed = 0
+    for _ in range(300):
+        res = flt.certify(v, z, np.full(n_starts, params.vf), np.full(n_starts, params.u_max))
+        relaxed += int(np.sum(res.relaxed))
+        v, z, _ = step(v, z, params.vf, res.u, params)
+    return relaxed
+
+
+def test_paper_ncbf_alone_is_not_a_safe_filter_but_either_guard_is(params):
     """Full throttle through the paper's NCBF alone collides from a set of starting
     speeds: on a fine grid of v(0) (3,001 starts in [0, 30] m/s) from 16.4 % of them,
     v(0) <= 1.26 m/s and v(0) >= 26.36 m/s. ``filter_check``'s 400 starts drawn uniformly
     are then Binomial(400, p) collisions: its count (76 with seed 0, as the README
     reports) and the 64 of 400 that an independent implementation found with its own
     draws must both lie within 4 standard deviations (4 x 7.4) of 400 p = 65.6. With the
-    braking guard: no collision, no step below a0, no infeasible QP, from any start."""
+    braking guard or the sampled-data guard (the default): no collision, no step below a0,
+    no infeasible QP, from any start; the NCBF row is never relaxed behind this constant
+    lead (the reference loop counts the relaxed steps of the grid's starts itself)."""
     p, below, starts = _collision_fraction(params, guard=None)
     assert 0.15 < p < 0.18 and below == p  # every start that goes below a0 collides
     assert starts.min() == 0.0 and starts.max() == 30.0  # both ends of the speed range
@@ -201,3 +215,8 @@ def test_paper_ncbf_alone_is_not_a_safe_filter_but_the_braking_guard_is(params):
     assert paper["violations"] == paper["collisions"] and paper["infeasible_steps"] > 0
     assert (guarded["collisions"], guarded["violations"], guarded["infeasible_steps"]) == (0, 0, 0)
     assert _collision_fraction(params, guard="braking")[:2] == (0.0, 0.0)
+    sampled = check["guard=sampled"]
+    counts = ("collisions", "violations", "infeasible_steps", "fallback_steps", "relaxed_steps")
+    assert tuple(sampled[k] for k in counts) == (0, 0, 0, 0, 0)
+    assert _collision_fraction(params, guard="sampled")[:2] == (0.0, 0.0)
+    assert _relaxed_steps(params, guard="sampled") == 0

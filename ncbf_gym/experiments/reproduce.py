@@ -4,9 +4,8 @@ For each barrier (``"ncbf"``, ``"hocbf"``) and each initial speed ``v0`` [m/s], 
 starts at gap ``z0 = params.z0`` behind a lead driving at the constant speed
 ``params.vf``, and the paper's controller (:meth:`SafetyFilter.paper`: the barrier, the
 relaxed CLF, the input and speed limits, no guard) certifies ``u_ref = Fr(v)`` every
-``params.dt`` for ``steps`` periods; the dynamics are integrated with
-:func:`ncbf_gym.dynamics.step` (RK4, zero-order hold). The six starts of one barrier run
-together as one batch.
+``params.dt`` for ``steps`` periods; the dynamics are :func:`ncbf_gym.dynamics.step` (the
+exact zero-order-hold flow). The six starts of one barrier run together as one batch.
 
 Each run records ``steps + 1`` rows (``t = 0 .. steps dt``); at the last state the
 controller is evaluated too, so that ``u`` and ``delta`` are defined on every row.
@@ -335,19 +334,23 @@ def filter_check(
     *,
     episodes: int = 400,
     seed: int = 0,
-    guards: Sequence[str | None] = (None, "braking"),
+    guards: Sequence[str | None] = (None, "braking", "sampled"),
 ) -> dict[str, dict[str, int]]:
     """The NCBF as a FILTER in front of a full-throttle policy (docs/design.md, "The NCBF as
     a filter: reference numbers").
 
     ``episodes`` episodes of 30 s with the nominal input ``u_ref = ca M g`` (full
     throttle), a lead at constant ``vf``, ``z(0) = z0`` and ``v(0) ~ U[0, 30]`` m/s,
-    certified by ``SafetyFilter("ncbf", guard=...)`` (no CLF), batched.
+    certified by ``SafetyFilter("ncbf", guard=...)`` (no CLF; the guard's declared lead
+    brakes at ``cd g``), batched. The guards: ``None`` (the paper's NCBF alone),
+    ``"braking"`` (the continuous-time guard, the former default) and ``"sampled"`` (the
+    sampled-data guard, the default: the NCBF row is soft below it).
 
     Returns:
-        ``{"guard=None": counts, "guard=braking": counts}`` with counts ``episodes``,
-        ``collisions`` (episodes with ``z <= 0``), ``violations`` (episodes with
-        ``z < a0``), ``infeasible_steps`` and ``fallback_steps`` (before any collision).
+        ``{"guard=None": counts, "guard=braking": counts, "guard=sampled": counts}`` with
+        counts ``episodes``, ``collisions`` (episodes with ``z <= 0``), ``violations``
+        (episodes with ``z < a0``), ``infeasible_steps``, ``fallback_steps`` and
+        ``relaxed_steps`` (steps whose NCBF row was relaxed), all before any collision.
     """
     p = ACCParams.coerce(params)
     rng = np.random.default_rng(seed)
@@ -358,11 +361,12 @@ def filter_check(
         v, z = v0.copy(), np.full(episodes, p.z0)
         collided = np.zeros(episodes, dtype=bool)
         violated = np.zeros(episodes, dtype=bool)
-        infeasible = fallback = 0
+        infeasible = fallback = relaxed = 0
         for _ in range(STEPS):
             res = flt.certify(v, z, p.vf, np.full(episodes, p.u_max))
             infeasible += int(np.sum(~res.feasible & ~collided))
             fallback += int(np.sum(res.fallback & ~collided))
+            relaxed += int(np.sum(res.relaxed & ~collided))
             v, z, _ = step(v, z, p.vf, res.u, p)
             collided |= z <= 0
             violated |= z < p.a0
@@ -372,6 +376,7 @@ def filter_check(
             "violations": int(violated.sum()),
             "infeasible_steps": infeasible,
             "fallback_steps": fallback,
+            "relaxed_steps": relaxed,
         }
     return out
 
