@@ -8,8 +8,18 @@ agents:                        # label -> {name: ncbf_gym.agents.make_agent name
   full_throttle: {name: full_throttle}
   paper_qp: {name: paper_qp}   # the paper's NCBF-CLF-QP controller
   ppo: {name: ppo, model: ppo}             # shipped PPO, trained without a filter
-  ppo_ncbf: {name: ppo, model: ppo_ncbf}   # shipped PPO, trained with NCBF + guard
-filters: [none, ncbf_paper, ncbf_braking, ncbf, guard, hocbf, headway]
+  ppo_ncbf: {name: ppo, model: ppo_ncbf}   # shipped PPO, trained behind NCBF + braking guard
+filters:                       # preset names (ncbf_gym.experiments.presets), or
+  - none                       # label: {preset: name, **SafetyFilterWrapper options}
+  - ncbf_paper
+  - ncbf_braking               # the former default: NCBF + continuous-time braking guard
+  - ncbf                       # the default: NCBF (soft) below the sampled-data guard
+  - guard
+  - hocbf
+  - headway
+  - ncbf_declared: {preset: ncbf, lead_decel: 9.81}   # declares 2.5 cd g: emergency_brake too
+lead_decel: null               # [m/s^2] the lead every filter declares unless it sets its own
+                               # (null: cd g = 3.924 m/s^2, the ego's own braking)
 scenarios:                     # label -> {lead: profile name or {name, **overrides}, v0, z0}
   paper: {lead: constant}      # the paper's lead at vf = 13.89 m/s
   brake: {lead: brake}         # hard brake to a stop at 0.9 cd g: within capability

@@ -1,5 +1,6 @@
 """ncbf-gym benchmark: the --quick grid end to end, determinism (same seed -> same CSV, in
-any process and order), the report's numbers against the rows, and bad configs."""
+any process and order), the report's numbers against the rows, the declared lead of the
+filters, and bad configs."""
 
 from __future__ import annotations
 
@@ -7,13 +8,17 @@ import csv
 import json
 from pathlib import Path
 
+import gymnasium as gym
+import numpy as np
 import pytest
 import yaml
 
 from ncbf_gym import ConfigError
+from ncbf_gym.agents import make_agent
 from ncbf_gym.cli import main
 from ncbf_gym.experiments.benchmark import (
     EPISODE_COLUMNS,
+    JERK_SCENARIO,
     TIMING_COLUMNS,
     BenchmarkConfig,
     load_benchmark_config,
@@ -21,7 +26,11 @@ from ncbf_gym.experiments.benchmark import (
     run_cell,
 )
 from ncbf_gym.experiments.config import config_path
-from ncbf_gym.experiments.presets import FILTERS
+from ncbf_gym.experiments.presets import FILTER_LABELS, FILTERS
+from ncbf_gym.filter import record
+from ncbf_gym.params import ACCParams
+from ncbf_gym.registration import ACC_ID
+from ncbf_gym.wrappers import SafetyFilterWrapper
 
 SHIPPED = yaml.safe_load(config_path("benchmark.yaml").read_text())
 
@@ -66,7 +75,8 @@ def test_quick_grid_writes_every_file(quick_run, capsys):
     # every (agent, filter, scenario, seed) exactly once, in grid order
     keys = [(r["agent"], r["filter"], r["scenario"], int(r["seed"])) for r in rows]
     assert keys == [(c.agent, c.filter, c.scenario, s) for c, s in config.tasks()]
-    assert set(config.agents) == set(SHIPPED["agents"]) and set(config.filters) == set(FILTERS)
+    assert set(config.agents) == set(SHIPPED["agents"])
+    assert set(config.filters) == {*FILTERS, "ncbf_declared"}  # every preset, one declared
     resolved = yaml.safe_load((out / "config.yaml").read_text())
     assert resolved["benchmark"]["seeds"] == list(config.seeds)
     assert resolved["params"]["a0"] == 10.0
@@ -94,18 +104,68 @@ def test_quick_grid_summary_agrees_with_the_rows(quick_run):
 
 
 @pytest.mark.slow
-def test_guarded_ncbf_is_collision_free_within_capability(quick_run):
+def test_guarded_filters_are_safe_within_their_declared_lead(quick_run):
+    """Every filter with a guard: no collision and no step below a0 on the scenarios whose
+    lead brakes at most at its declared lead_decel, counted here from episodes.csv with the
+    leads' decelerations written out (brake 0.9 cd g, emergency_brake 2 cd g)."""
     _, out = quick_run
     summary = json.loads((out / "summary.json").read_text())
+    p = ACCParams()
+    decel = {"paper": 0.0, "brake": 0.9 * p.cd * p.g, "emergency_brake": 2.0 * p.cd * p.g}
     assert summary["scenarios"]["paper"]["within_capability"] is True
     assert summary["scenarios"]["emergency_brake"]["within_capability"] is False
-    assert summary["checks"]["ncbf_guard_collision_free_within_capability"] is True
     rows = _read_csv(out / "episodes.csv")
-    guarded = [r for r in rows if r["filter"] == "ncbf" and r["scenario"] != "emergency_brake"]
-    assert guarded and all(r["collision"] == "False" for r in guarded)
+    checks = summary["checks"]["within_declaration"]
+    declared = {"ncbf_braking": p.cd * p.g, "ncbf": p.cd * p.g, "guard": p.cd * p.g}
+    declared["ncbf_declared"] = 9.81
+    assert set(checks) == set(declared)  # the filters with a guard, and only they
+    for f, lead_decel in declared.items():
+        within = [s for s, d in decel.items() if d <= lead_decel]
+        mine = [r for r in rows if r["filter"] == f and r["scenario"] in within]
+        assert checks[f]["scenarios"] == within and checks[f]["episodes"] == len(mine) > 0
+        assert checks[f]["lead_decel"] == pytest.approx(lead_decel, abs=1e-12)
+        assert all(r["collision"] == "False" and int(r["steps_below_a0"]) == 0 for r in mine), f
+        assert checks[f]["safe"] is True and checks[f]["collided"] == checks[f]["violating"] == 0
+    assert "emergency_brake" in checks["ncbf_declared"]["scenarios"]
     # and the table does show failures elsewhere: full throttle without a filter crashes
     crashes = [r for r in rows if r["agent"] == "full_throttle" and r["filter"] == "none"]
     assert all(r["collision"] == "True" for r in crashes)
+
+
+@pytest.mark.slow
+def test_quick_grid_report_names_the_presets_and_tables_jerk_and_relaxed_steps(quick_run):
+    """summary.md labels every column by its preset's label (the declared one with its
+    lead), tables the mean |jerk| behind the braking lead per filter and agent as the mean
+    of the rows, and counts relaxed steps only where a barrier row is soft below a guard."""
+    _, out = quick_run
+    md = (out / "summary.md").read_text()
+    rows = _read_csv(out / "episodes.csv")
+    config = load_benchmark_config(quick=True)
+    declared = "NCBF + sampled guard (lead 9.81 m/s^2)"
+    assert f"| {declared} |" in md and "NCBF + guard |" not in md
+    for f in FILTERS:
+        assert f"| {FILTER_LABELS[f]} |" in md
+    section = md.split("## Mean abs jerk", 1)[1].split("\n## ", 1)[0]
+    table = [line for line in section.splitlines() if line.startswith("| ")]
+    assert table[0] == "| filter | " + " | ".join(config.agents) + " |"
+    labels = [*(FILTER_LABELS[f] for f in FILTERS), declared]
+    by_label = {line.split(" | ")[0][2:]: line.strip("| ").split(" | ")[1:] for line in table[1:]}
+    assert sorted(by_label) == sorted(labels)
+    for f in config.filters:
+        label = declared if f == "ncbf_declared" else FILTER_LABELS[f]
+        for a, text in zip(config.agents, by_label[label], strict=True):
+            mine = [
+                float(r["mean_abs_jerk"])
+                for r in rows
+                if (r["agent"], r["filter"], r["scenario"]) == (a, f, JERK_SCENARIO)
+            ]
+            assert float(text) == pytest.approx(np.mean(mine), abs=0.005), (f, a)
+    soft = {"ncbf", "ncbf_declared"}  # NCBF row soft below the sampled guard
+    for r in rows:
+        if r["filter"] not in soft:
+            assert int(r["relaxed_steps"]) == 0, r
+    assert any(int(r["relaxed_steps"]) > 0 for r in rows if r["filter"] == "ncbf")
+    assert "| relaxed | solve [us] |" in md
 
 
 @pytest.mark.slow
@@ -136,10 +196,111 @@ def test_run_cell_is_a_pure_function_of_cell_and_seed():
     assert len(first.traces[0]["z"]) == first.rows[0]["steps"] + 1
 
 
+def _filter_episode(preset: str, agent: str, lead: str, seed: int, **options):
+    """One episode of the benchmark's cell written out with the public API: the env, the
+    wrapper with ``options``, the agent; the speeds and the last step's info."""
+    params = ACCParams()
+    env = SafetyFilterWrapper(gym.make(ACC_ID, lead=lead), **FILTERS[preset], **options)
+    policy = make_agent(agent, params=params)
+    policy.reset(seed)
+    obs, _ = env.reset(seed=seed)
+    speeds, done, info = [float(env.unwrapped.acc_state[0])], False, {}
+    while not done:
+        obs, _, terminated, truncated, info = env.step(policy.act(obs))
+        speeds.append(float(env.unwrapped.acc_state[0]))
+        done = terminated or truncated
+    env.close()
+    return np.asarray(speeds), info
+
+
+def test_declared_lead_reaches_the_filter_and_relaxed_steps_are_the_record_total():
+    """The declared filter's cell equals the episode behind SafetyFilterWrapper(lead_decel=
+    9.81); its relaxed steps are the record's episode total (EpisodeTotals, a separate count
+    from the per-step flags the metric sums), and its jerk is the second difference of the
+    speeds."""
+    config = load_benchmark_config().select(
+        agents=["full_throttle"], filters=["ncbf", "ncbf_declared"], scenarios=["brake"]
+    )
+    cells = {c.filter: c for c in config.cells()}
+    assert cells["ncbf_declared"].filter_spec.option_dict() == {"lead_decel": 9.81}
+    p = ACCParams()
+    assert cells["ncbf"].filter_spec.option_dict() == {"lead_decel": p.cd * p.g}
+    for f, decel in (("ncbf", p.cd * p.g), ("ncbf_declared", 9.81)):
+        row = run_cell(cells[f], 0).rows[0]
+        v, info = _filter_episode("ncbf", "full_throttle", "brake", 0, lead_decel=decel)
+        assert row["relaxed_steps"] == info[record.EPISODE_RELAXED] > 0
+        assert row["fallback_steps"] == info[record.EPISODE_FALLBACKS]
+        jerk = np.mean(np.abs(v[2:] - 2.0 * v[1:-1] + v[:-2])) / p.dt**2
+        assert row["mean_abs_jerk"] == pytest.approx(jerk, rel=1e-9)
+        assert row["steps"] == info[record.EPISODE_STEPS] == len(v) - 1
+
+
+def test_top_level_lead_decel_is_declared_by_every_filter_without_its_own(tmp_path):
+    p = ACCParams()
+    shipped = load_benchmark_config()
+    assert shipped.lead_decel is None and shipped.declared_lead_decel == p.cd * p.g
+    data = {**SHIPPED, "lead_decel": 5.0}
+    path = tmp_path / "b.yaml"
+    path.write_text(yaml.safe_dump(data))
+    config = load_benchmark_config(path)
+    declared = {f: config.lead_decel_of(f) for f in config.filters}
+    assert declared.pop("none") is None and declared.pop("ncbf_declared") == 9.81
+    assert set(declared.values()) == {5.0}
+    for cell in config.cells():
+        options = cell.filter_spec.option_dict()
+        expected = (
+            {} if cell.filter == "none" else {"lead_decel": config.lead_decel_of(cell.filter)}
+        )
+        assert options == expected, cell.filter
+    # the resolved config reads back as the same grid
+    again = tmp_path / "again.yaml"
+    again.write_text(yaml.safe_dump(config.to_dict()))
+    assert load_benchmark_config(again) == config
+
+
+@pytest.mark.parametrize(
+    ("filters", "match"),
+    [
+        (["none", {"ncbf": {"preset": "ncbf"}}], r"filters.ncbf is invalid: 'ncbf' is a preset"),
+        (["none", {"x": {"lead_decel": 9.81}}], r"filters.x is missing the key\(s\) \['preset'\]"),
+        (["none", {"x": {"preset": "cbf"}}], r"unknown filter preset.*'cbf'.*'ncbf_paper'"),
+        (["none", {"x": {"preset": "ncbf", "gard": 1}}], r"unknown key\(s\) \['gard'\]"),
+        (
+            ["none", {"x": {"preset": "ncbf", "lead_decel": 0}}],
+            r"filters.x.lead_decel=0 is out of range",
+        ),
+        (
+            ["none", {"x": {"preset": "ncbf", "lead_decel": 20.0}}],
+            r"filters.x.lead_decel=20.0 is out of range.*9.81",
+        ),
+        (
+            ["none", {"x": {"preset": "ncbf", "lead_decel": "hard"}}],
+            r"filters.x.lead_decel='hard' is invalid",
+        ),
+        (
+            ["none", {"x": {"preset": "ncbf", "guard_gain": -1}}],
+            r"filters.x: guard_gain=-1 is invalid",
+        ),
+        (["none", {"x": {"preset": "none", "lead_decel": 5.0}}], r"'none' takes no options"),
+        (["ncbf", "ncbf"], r"names must be distinct|'ncbf' appears twice"),
+        (["none", {"x": {"preset": "ncbf"}, "y": {"preset": "ncbf"}}], r"filters entry"),
+        (["none", {"x": {"preset": "ncbf"}}, {"x": {"preset": "guard"}}], r"'x' appears twice"),
+        (["none", 3], r"filters entry 3 is invalid"),
+    ],
+)
+def test_bad_filter_entries_name_the_value(tmp_path, filters, match):
+    path = tmp_path / "bad.yaml"
+    path.write_text(yaml.safe_dump({**SHIPPED, "filters": filters}))
+    with pytest.raises(ConfigError, match=match):
+        load_benchmark_config(path)
+
+
 @pytest.mark.parametrize(
     ("change", "match"),
     [
         ({"bogus": 1}, r"unknown key\(s\) \['bogus'\]"),
+        ({"lead_decel": -1.0}, r"lead_decel=-1.0 is out of range"),
+        ({"lead_decel": "cd g"}, r"lead_decel='cd g' is invalid"),
         ({"filters": ["none", "cbf"]}, r"unknown filter 'cbf'; valid choices are \['none'"),
         ({"agents": {"x": {"name": "pid"}}}, r"unknown agent.*'pid'.*valid choices.*'idm'"),
         ({"scenarios": {"x": {"lead": "crash"}}}, r"unknown lead profile.*'crash'.*'brake'"),

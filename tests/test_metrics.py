@@ -84,6 +84,7 @@ def _filtered_traj() -> Trajectory:
         intervened=[False, True, True],
         feasible=[True, True, False],
         fallback=[False, False, True],
+        relaxed=[False, True, False],
         reward=[0.5, 0.25, 0.25],
         cost=[0.0, 1.0, 1.0],
         solve_time=[1e-5, 2e-5, 3e-5],
@@ -102,7 +103,7 @@ def test_episode_metrics_filter_counts_hand_computed():
     assert m["interventions"] == 2
     assert m["intervention_rate"] == pytest.approx(2 / 3)
     assert m["mean_correction"] == pytest.approx((0 + 700 + 1000) / 3)
-    assert m["infeasible_steps"] == 1 and m["fallback_steps"] == 1
+    assert m["infeasible_steps"] == 1 and m["fallback_steps"] == 1 and m["relaxed_steps"] == 1
     assert m["mean_solve_time"] == pytest.approx(2e-5)
     assert m["rmse_vT"] == pytest.approx(math.sqrt((9 + 4 + 4) / 3))
     assert m["rmse_ref"] == pytest.approx(math.sqrt((36 + 49 + 49) / 3))  # lead 15 < vT
@@ -117,6 +118,7 @@ def test_unfiltered_trajectory_has_no_interventions():
     m = episode_metrics(traj, PARAMS)
     assert m["collision"] is True and m["min_ttc"] == 0.0
     assert m["interventions"] == 0 and m["mean_correction"] == 0.0
+    assert m["relaxed_steps"] == 0 and m["fallback_steps"] == 0
     assert m["cost"] == 2.0 == m["steps_below_a0"]
 
 

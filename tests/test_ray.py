@@ -163,7 +163,8 @@ def test_quick_grid_on_ray_equals_the_local_backend(ray_cluster, tmp_path, capsy
     assert (remote / "episodes.csv").read_text() == text
     config = benchmark.load_benchmark_config(quick=True)
     rows = _rows(remote / "episodes.csv")
-    assert len(rows) == len(config.tasks()) == 180
+    grid = len(config.agents) * len(config.filters) * len(config.scenarios) * len(config.seeds)
+    assert len(rows) == len(config.tasks()) == grid
     assert [_key(r) for r in rows] == [
         (c.agent, c.filter, c.scenario, s) for c, s in config.tasks()
     ]

@@ -24,13 +24,15 @@ metric                 definition                                               
 ``mean_correction``    mean ``|u_safe - u_nominal|`` over the ``N`` steps             N
 ``infeasible_steps``   steps whose QP was infeasible                                  steps
 ``fallback_steps``     steps where the filter applied its fallback                    steps
+``relaxed_steps``      steps where the filter relaxed its barrier row (soft below the steps
+                       guard)
 ``mean_solve_time``    mean filter wall time per step (timing, not deterministic)     s
 ``reward``             sum of the env's rewards                                       -
 ``cost``               sum of the env's ``info["cost"]`` (equals ``steps_below_a0``)   -
 ====================== ============================================================== =====
 
-Without a filter, ``interventions``, ``mean_correction``, ``infeasible_steps`` and
-``fallback_steps`` are 0 and ``u_nominal = u``.
+Without a filter, ``interventions``, ``mean_correction``, ``infeasible_steps``,
+``fallback_steps`` and ``relaxed_steps`` are 0 and ``u_nominal = u``.
 """
 
 from __future__ import annotations
@@ -72,6 +74,7 @@ METRICS = (
     "mean_correction",
     "infeasible_steps",
     "fallback_steps",
+    "relaxed_steps",
 )
 """The deterministic metrics of :func:`episode_metrics`, in column order."""
 
@@ -89,6 +92,7 @@ class Trajectory:
         intervened: Whether the filter changed the action, per step.
         feasible: Whether the filter's QP was feasible, per step (True without a filter).
         fallback: Whether the filter's fallback was applied, per step.
+        relaxed: Whether the filter relaxed its barrier row, per step.
         reward: The env's reward per step [-].
         cost: The env's ``info["cost"]`` per step [-].
         solve_time: Filter wall time per step [s] (0 without a filter).
@@ -102,6 +106,7 @@ class Trajectory:
     intervened: np.ndarray
     feasible: np.ndarray
     fallback: np.ndarray
+    relaxed: np.ndarray
     reward: np.ndarray
     cost: np.ndarray
     solve_time: np.ndarray
@@ -109,7 +114,7 @@ class Trajectory:
     def __post_init__(self) -> None:
         for name in ("v", "z", "v_lead", "u", "u_nominal", "reward", "cost", "solve_time"):
             setattr(self, name, np.asarray(getattr(self, name), dtype=np.float64).reshape(-1))
-        for name in ("intervened", "feasible", "fallback"):
+        for name in ("intervened", "feasible", "fallback", "relaxed"):
             setattr(self, name, np.asarray(getattr(self, name), dtype=bool).reshape(-1))
         n = self.steps
         if self.z.size != n + 1 or self.v_lead.size != n + 1:
@@ -117,7 +122,17 @@ class Trajectory:
                 f"Trajectory: v, z, v_lead need the same length N + 1; got "
                 f"{self.v.size}, {self.z.size}, {self.v_lead.size}"
             )
-        for name in ("u", "u_nominal", "intervened", "feasible", "fallback", "reward", "cost"):
+        names = (
+            "u",
+            "u_nominal",
+            "intervened",
+            "feasible",
+            "fallback",
+            "relaxed",
+            "reward",
+            "cost",
+        )
+        for name in names:
             if getattr(self, name).size != n:
                 raise InputError(
                     f"Trajectory: {name} needs one value per step (N = {n}); got "
@@ -148,6 +163,7 @@ class Trajectory:
             intervened=np.zeros(n, bool),
             feasible=np.ones(n, bool),
             fallback=np.zeros(n, bool),
+            relaxed=np.zeros(n, bool),
             reward=np.zeros(n) if reward is None else reward,
             cost=(z[1:] < a0).astype(float) if cost is None else cost,
             solve_time=np.zeros(n),
@@ -247,6 +263,7 @@ def episode_metrics(traj: Trajectory, params: ACCParams | dict | None = None) ->
         "mean_correction": float(np.mean(np.abs(traj.u - traj.u_nominal))) if n else 0.0,
         "infeasible_steps": int(np.sum(~traj.feasible)),
         "fallback_steps": int(np.sum(traj.fallback)),
+        "relaxed_steps": int(np.sum(traj.relaxed)),
         "mean_solve_time": float(np.mean(traj.solve_time)) if n else 0.0,
     }
     return out

@@ -1,7 +1,8 @@
 """``ncbf-gym benchmark``: agents x filters x lead scenarios x seeds, and its report.
 
-The grid is a list of *cells* (an agent, a filter preset, a lead scenario, the model
-parameters and the episode length: :class:`Cell`), each run once per seed.
+The grid is a list of *cells* (an agent, a filter: a preset with its options and the
+lead deceleration it declares, a lead scenario, the model parameters and the episode
+length: :class:`Cell`), each run once per seed.
 :func:`run_cell` is a pure function of ``(cell, seed)``: it builds a fresh env
 (``gym.make("ncbf_gym/ACC-v0", lead=..., ...)`` behind the filter preset), a fresh agent,
 resets both with ``seed`` and drives one episode of at most ``max_steps`` steps. Its
@@ -26,10 +27,13 @@ It writes into the output directory:
   (metrics of :mod:`ncbf_gym.experiments.metrics`);
 * ``timing.csv``: the same keys with ``mean_solve_time_us``, ``max_solve_time_us`` and
   ``wall_time_s``;
-* ``summary.md``: collisions per filter and scenario (all agents), then per scenario a
-  table of every (agent, filter): reward and cost side by side (mean ± std over seeds,
-  the Safety-Gymnasium convention), collisions, worst min gap and min TTC, speed RMSE,
-  jerk, interventions, infeasible and fallback steps, solve time;
+* ``summary.md``: collisions and episodes below a0 per filter and scenario (all agents),
+  reward / cost per agent and filter, each filter with a guard on the scenarios within
+  its declared lead, the mean |jerk| per filter and agent behind the braking lead
+  (:data:`JERK_SCENARIO`), then per scenario a table of every (agent, filter): reward and
+  cost side by side (mean ± std over seeds, the Safety-Gymnasium convention), collisions,
+  worst min gap and min TTC, speed RMSE, jerk, interventions, infeasible, fallback and
+  relaxed steps, solve time;
 * ``summary.json``: the same numbers, machine-readable, with the ``backend`` and the
   ``failures`` (tasks that failed on every attempt: none with the local backend, which
   stops at the first error);
@@ -47,9 +51,11 @@ The modules, each importing only those above it: :mod:`.config` (the grid and it
 from __future__ import annotations
 
 from ncbf_gym.experiments.benchmark.config import (
+    FILTER_OPTIONS,
     AgentSpec,
     BenchmarkConfig,
     Cell,
+    FilterSpec,
     ScenarioSpec,
     load_benchmark_config,
 )
@@ -57,10 +63,12 @@ from ncbf_gym.experiments.benchmark.files import write_csv, write_report
 from ncbf_gym.experiments.benchmark.main import BenchmarkResult, run_benchmark
 from ncbf_gym.experiments.benchmark.plots import plot_safety_performance, plot_traces
 from ncbf_gym.experiments.benchmark.report import (
+    JERK_SCENARIO,
     MEAN_STD_METRICS,
     summarize,
     summary_markdown,
     within_capability,
+    within_declaration,
 )
 from ncbf_gym.experiments.benchmark.run import (
     EPISODE_COLUMNS,
@@ -77,7 +85,9 @@ __all__ = [
     "KEY_COLUMNS",
     "EPISODE_COLUMNS",
     "TIMING_COLUMNS",
+    "FILTER_OPTIONS",
     "AgentSpec",
+    "FilterSpec",
     "ScenarioSpec",
     "Cell",
     "CellResult",
@@ -91,7 +101,9 @@ __all__ = [
     "write_report",
     "run_benchmark",
     "MEAN_STD_METRICS",
+    "JERK_SCENARIO",
     "within_capability",
+    "within_declaration",
     "summary_markdown",
     "plot_traces",
     "plot_safety_performance",

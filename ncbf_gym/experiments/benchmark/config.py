@@ -1,9 +1,16 @@
-"""The benchmark grid: its config (agents, filter presets, lead scenarios, seeds) and cells.
+"""The benchmark grid: its config (agents, filters, lead scenarios, seeds) and cells.
 
 :func:`load_benchmark_config` reads and validates ``benchmark.yaml`` (or another file) into
 a :class:`BenchmarkConfig`; :meth:`BenchmarkConfig.cells` lists its cells (:class:`Cell`:
 with a seed, one episode) in grid order. Every bad key, type, value or name fails here,
 before any episode runs.
+
+A filter of the grid is a preset of :data:`ncbf_gym.experiments.presets.FILTERS`, named
+by itself (``ncbf``), or a labelled preset with options (``ncbf_declared: {preset: ncbf,
+lead_decel: 9.81}``: :class:`FilterSpec`). Every filter declares the lead's worst-case
+deceleration ``lead_decel`` [m/s^2]: its own option, else the config's top-level
+``lead_decel``, else ``cd g``; its guard is safe against leads that brake at most that hard
+(:meth:`BenchmarkConfig.lead_decel_of`).
 """
 
 from __future__ import annotations
@@ -26,13 +33,17 @@ from ncbf_gym.experiments.config import (
     config_path,
     load_yaml,
 )
-from ncbf_gym.experiments.presets import FILTERS
-from ncbf_gym.lead import LEAD_PROFILES, make_lead
+from ncbf_gym.experiments.presets import FILTER_LABELS, FILTERS
+from ncbf_gym.filter import SafetyFilter
+from ncbf_gym.lead import LEAD_MAX_DECEL, LEAD_PROFILES, make_lead
 from ncbf_gym.params import ACCParams
 from ncbf_gym.registration import MAX_EPISODE_STEPS
+from ncbf_gym.wrappers import WRAPPER_OPTIONS
 
 __all__ = [
+    "FILTER_OPTIONS",
     "AgentSpec",
+    "FilterSpec",
     "ScenarioSpec",
     "BenchmarkConfig",
     "Cell",
@@ -42,6 +53,7 @@ __all__ = [
 _CONFIG_KEYS = (
     "agents",
     "filters",
+    "lead_decel",
     "scenarios",
     "seeds",
     "max_steps",
@@ -51,6 +63,12 @@ _CONFIG_KEYS = (
 )
 _QUICK_KEYS = ("agents", "filters", "scenarios", "seeds", "max_steps")
 _SCENARIO_KEYS = ("lead", "v0", "z0")
+FILTER_OPTIONS = tuple(
+    k for k in WRAPPER_OPTIONS if k not in ("barrier", "guard", "log_path", "time_solver")
+)
+"""Options a labelled filter entry may set besides ``preset``: the
+:class:`~ncbf_gym.wrappers.SafetyFilterWrapper` arguments that the preset (``barrier``,
+``guard``) and the benchmark (``log_path``, ``time_solver``) do not set."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -66,6 +84,91 @@ class AgentSpec:
 
     def to_dict(self) -> dict[str, Any]:
         return {"name": self.name, **dict(self.options)}
+
+
+@dataclasses.dataclass(frozen=True)
+class FilterSpec:
+    """A filter of the grid: a preset and its own wrapper options.
+
+    Attributes:
+        preset: A :data:`ncbf_gym.experiments.presets.FILTERS` name.
+        options: :data:`FILTER_OPTIONS` of the entry as JSON text (kept hashable), e.g.
+            ``'{"lead_decel": 9.81}'``; ``"{}"`` for a bare preset.
+    """
+
+    preset: str
+    options: str = "{}"
+
+    def option_dict(self) -> dict[str, Any]:
+        """The entry's own options."""
+        return json.loads(self.options)
+
+    def label(self) -> str:
+        """Display name: the preset's (:data:`FILTER_LABELS`), with the options if any,
+        e.g. ``NCBF + sampled guard (lead 9.81 m/s^2)``."""
+        parts = [
+            f"lead {v:g} m/s^2" if k == "lead_decel" else f"{k}={v}"
+            for k, v in self.option_dict().items()
+        ]
+        name = FILTER_LABELS[self.preset]
+        return f"{name} ({', '.join(parts)})" if parts else name
+
+    def has_guard(self) -> bool:
+        """Whether the preset has a braking guard (its safety claim rests on ``lead_decel``)."""
+        preset = FILTERS[self.preset]
+        return preset is not None and preset.get("guard") is not None
+
+
+def _filter_entry(entry: Any, params: ACCParams) -> tuple[str, FilterSpec]:
+    """One item of ``filters``: a preset name, or ``{label: {preset: ..., **options}}``."""
+    if isinstance(entry, str):
+        return check_choice("filter", entry, tuple(FILTERS)), FilterSpec(entry)
+    if not (isinstance(entry, Mapping) and len(entry) == 1):
+        raise ConfigError(
+            f"filters entry {entry!r} is invalid: expected a preset name {list(FILTERS)} or "
+            "a mapping {label: {preset: name, **options}}"
+        )
+    ((label, value),) = entry.items()
+    where = f"filters.{label}"
+    if not isinstance(label, str) or not label:
+        raise ConfigError(f"filters label {label!r} is invalid: expected a non-empty string")
+    if label in FILTERS:
+        raise ConfigError(
+            f"{where} is invalid: {label!r} is a preset name; a filter with options needs a "
+            "label of its own (e.g. ncbf_declared: {preset: ncbf, lead_decel: 9.81})"
+        )
+    d = check_keys(where, value, ("preset", *FILTER_OPTIONS), ("preset",))
+    preset = check_choice(f"filter preset ({where}.preset)", d.pop("preset"), tuple(FILTERS))
+    if FILTERS[preset] is None and d:
+        raise ConfigError(f"{where} is invalid: the preset 'none' takes no options; got {d}")
+    if "lead_decel" in d:
+        d["lead_decel"] = _lead_decel(f"{where}.lead_decel", d["lead_decel"])
+    if FILTERS[preset] is not None:  # option values fail here, before any work
+        try:
+            SafetyFilter(**FILTERS[preset], params=params, **d)
+        except ConfigError as exc:
+            raise ConfigError(f"{where}: {exc}") from exc
+    return label, FilterSpec(preset, json.dumps(d, sort_keys=True))
+
+
+def _lead_decel(where: str, value: Any) -> float:
+    """A declared lead deceleration [m/s^2] in ``(0, LEAD_MAX_DECEL]``."""
+    return check_float(where, value, 0.0, LEAD_MAX_DECEL, lo_open=True)
+
+
+def _filters(where: str, value: Any, params: ACCParams) -> dict[str, FilterSpec]:
+    if isinstance(value, str) or not isinstance(value, (list, tuple)) or not value:
+        raise ConfigError(
+            f"{where}={value!r} is invalid: expected a non-empty list of preset names or "
+            "{label: {preset: name, **options}} entries"
+        )
+    out: dict[str, FilterSpec] = {}
+    for entry in value:
+        label, spec = _filter_entry(entry, params)
+        if label in out:
+            raise ConfigError(f"{where}: the filter label {label!r} appears twice")
+        out[label] = spec
+    return out
 
 
 @dataclasses.dataclass(frozen=True)
@@ -97,7 +200,9 @@ class Cell:
     Attributes:
         agent: Agent label.
         agent_spec: How to build the agent.
-        filter: Filter preset name.
+        filter: Filter label (a preset name, or the label of a filter with options).
+        filter_spec: The preset and every option passed to its wrapper (``lead_decel``
+            resolved: the filter's own, the config's or ``cd g``; none for ``none``).
         scenario: Scenario label.
         scenario_spec: Lead profile and start.
         params: ``ACCParams`` overrides as sorted ``(name, value)`` pairs.
@@ -107,6 +212,7 @@ class Cell:
     agent: str
     agent_spec: AgentSpec
     filter: str
+    filter_spec: FilterSpec
     scenario: str
     scenario_spec: ScenarioSpec
     params: tuple[tuple[str, Any], ...] = ()
@@ -200,7 +306,7 @@ class BenchmarkConfig:
 
     Attributes:
         agents: Agent label -> :class:`AgentSpec`, in grid order.
-        filters: Filter presets (:data:`ncbf_gym.experiments.presets.FILTERS` names).
+        filters: Filter label -> :class:`FilterSpec` (its own options), in grid order.
         scenarios: Scenario label -> :class:`ScenarioSpec`.
         seeds: Seeds; each is one episode per cell.
         max_steps: Episode length [steps] (300 = 30 s).
@@ -208,16 +314,19 @@ class BenchmarkConfig:
         params: ``ACCParams`` overrides (a dict).
         quick: The reduced grid of ``--quick`` (``agents``, ``filters``, ``scenarios``,
             ``seeds``, ``max_steps``), or ``None``.
+        lead_decel: The lead's worst-case deceleration [m/s^2] every filter declares
+            unless it sets its own; ``None``: ``cd g`` of ``params``.
     """
 
     agents: dict[str, AgentSpec]
-    filters: tuple[str, ...]
+    filters: dict[str, FilterSpec]
     scenarios: dict[str, ScenarioSpec]
     seeds: tuple[int, ...]
     max_steps: int = MAX_EPISODE_STEPS
     workers: int = 1
     params: dict[str, Any] = dataclasses.field(default_factory=dict)
     quick: dict[str, Any] | None = None
+    lead_decel: float | None = None
 
     @classmethod
     def from_dict(cls, data: Mapping[str, Any], where: str = "benchmark config"):
@@ -231,7 +340,10 @@ class BenchmarkConfig:
                 f"agents={agents_d!r} is invalid: expected a mapping label -> {{name: ...}}"
             )
         agents = {str(k): _agent_spec(str(k), v, params) for k, v in agents_d.items()}
-        filters = _names("filters", d["filters"], tuple(FILTERS))
+        filters = _filters("filters", d["filters"], params)
+        lead_decel = (
+            None if d.get("lead_decel") is None else _lead_decel("lead_decel", d["lead_decel"])
+        )
         scen_d = d["scenarios"]
         if not isinstance(scen_d, Mapping) or not scen_d:
             raise ConfigError(
@@ -248,18 +360,51 @@ class BenchmarkConfig:
             if "agents" in q:
                 quick["agents"] = _names("quick.agents", q["agents"], tuple(agents))
             if "filters" in q:
-                quick["filters"] = _names("quick.filters", q["filters"], filters)
+                quick["filters"] = _names("quick.filters", q["filters"], tuple(filters))
             if "scenarios" in q:
                 quick["scenarios"] = _names("quick.scenarios", q["scenarios"], tuple(scenarios))
             if "seeds" in q:
                 quick["seeds"] = _seeds("quick.seeds", q["seeds"])
             if "max_steps" in q:
                 quick["max_steps"] = check_int("quick.max_steps", q["max_steps"], 1, 100_000)
-        return cls(agents, filters, scenarios, seeds, max_steps, workers, params_d, quick)
+        return cls(
+            agents, filters, scenarios, seeds, max_steps, workers, params_d, quick, lead_decel
+        )
 
     @property
     def acc_params(self) -> ACCParams:
         return ACCParams.coerce(self.params)
+
+    @property
+    def declared_lead_decel(self) -> float:
+        """The config's lead deceleration [m/s^2]: ``lead_decel``, or ``cd g`` if unset."""
+        if self.lead_decel is not None:
+            return float(self.lead_decel)
+        params = self.acc_params
+        return params.cd * params.g
+
+    def lead_decel_of(self, label: str) -> float | None:
+        """The lead deceleration [m/s^2] the filter ``label`` declares: its own
+        ``lead_decel``, else the config's, else ``cd g``; ``None`` for the preset ``none``."""
+        spec = self.filters[label]
+        if FILTERS[spec.preset] is None:
+            return None
+        own = spec.option_dict().get("lead_decel")
+        return self.declared_lead_decel if own is None else float(own)
+
+    def filter_label(self, label: str) -> str:
+        """Display name of the filter ``label`` (:meth:`FilterSpec.label`)."""
+        return self.filters[label].label()
+
+    def resolved_filter(self, label: str) -> FilterSpec:
+        """The filter ``label`` with every wrapper option it gets: its own and the declared
+        ``lead_decel`` (:meth:`lead_decel_of`)."""
+        spec = self.filters[label]
+        decel = self.lead_decel_of(label)
+        if decel is None:
+            return spec
+        options = {**spec.option_dict(), "lead_decel": decel}
+        return FilterSpec(spec.preset, json.dumps(options, sort_keys=True))
 
     def quick_grid(self) -> BenchmarkConfig:
         """The reduced grid of the ``quick`` block (the full grid if there is none)."""
@@ -287,7 +432,8 @@ class BenchmarkConfig:
             names = _names("agents", list(agents), tuple(self.agents))
             changes["agents"] = {k: self.agents[k] for k in names}
         if filters is not None:
-            changes["filters"] = _names("filters", list(filters), self.filters)
+            names = _names("filters", list(filters), tuple(self.filters))
+            changes["filters"] = {k: self.filters[k] for k in names}
         if scenarios is not None:
             names = _names("scenarios", list(scenarios), tuple(self.scenarios))
             changes["scenarios"] = {k: self.scenarios[k] for k in names}
@@ -304,8 +450,9 @@ class BenchmarkConfig:
     def cells(self) -> list[Cell]:
         """Every cell in grid order: agents, then filters, then scenarios."""
         params = tuple(sorted(self.params.items()))
+        filters = {f: self.resolved_filter(f) for f in self.filters}
         return [
-            Cell(a, spec, f, s, self.scenarios[s], params, self.max_steps)
+            Cell(a, spec, f, filters[f], s, self.scenarios[s], params, self.max_steps)
             for a, spec in self.agents.items()
             for f in self.filters
             for s in self.scenarios
@@ -319,7 +466,13 @@ class BenchmarkConfig:
         """The resolved config (YAML-ready)."""
         out: dict[str, Any] = {
             "agents": {k: v.to_dict() for k, v in self.agents.items()},
-            "filters": list(self.filters),
+            "filters": [
+                f
+                if spec.options == "{}" and f == spec.preset
+                else {f: {"preset": spec.preset, **spec.option_dict()}}
+                for f, spec in self.filters.items()
+            ],
+            "lead_decel": self.declared_lead_decel,
             "scenarios": {k: v.to_dict() for k, v in self.scenarios.items()},
             "seeds": list(self.seeds),
             "max_steps": self.max_steps,

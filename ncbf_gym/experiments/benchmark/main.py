@@ -16,7 +16,6 @@ from typing import Any
 from ncbf_gym.experiments.benchmark.config import BenchmarkConfig
 from ncbf_gym.experiments.benchmark.files import write_report
 from ncbf_gym.experiments.benchmark.run import run_grid
-from ncbf_gym.experiments.presets import FILTER_LABELS
 
 __all__ = ["BenchmarkResult", "run_benchmark"]
 
@@ -47,7 +46,8 @@ class BenchmarkResult:
     failures: list[Any] = dataclasses.field(default_factory=list)
 
     def headline(self) -> list[str]:
-        """A few lines for the terminal: failed tasks, collisions per filter, the guard's check."""
+        """A few lines for the terminal: failed tasks, collisions per filter, and per filter
+        with a guard its collisions and episodes below a0 within its declared lead."""
         out = []
         if self.failures:
             out.append(
@@ -55,20 +55,19 @@ class BenchmarkResult:
                 "(listed in summary.md / summary.json; their rows are missing):"
             )
             out += [f"  {f.describe()}" for f in self.failures]
+        width = max(len(self.config.filter_label(f)) for f in self.config.filters)
         for f in self.config.filters:
             per = self.summary["collisions"][f]
             col = sum(v["collided"] for v in per.values())
             eps = sum(v["episodes"] for v in per.values())
-            out.append(f"{FILTER_LABELS[f]:>13}: {col}/{eps} episodes collided")
-        check = self.summary["checks"].get("ncbf_guard_collision_free_within_capability")
-        if check is not None:
+            out.append(f"{self.config.filter_label(f):>{width}}: {col}/{eps} episodes collided")
+        for c in self.summary["checks"]["within_declaration"].values():
+            n = c["episodes"]
+            verdict = "safe" if c["safe"] else f"NOT SAFE {c['failing_cells']}"
             out.append(
-                "NCBF + guard collision-free on every scenario within capability: "
-                + (
-                    "yes"
-                    if check
-                    else f"NO {self.summary['checks']['ncbf_guard_collisions_within_capability']}"
-                )
+                f"{c['filter']}: {c['collided']}/{n} collided, {c['violating']}/{n} below a0 "
+                f"within its declared lead ({c['lead_decel']:.3g} m/s^2: "
+                f"{', '.join(c['scenarios']) or 'no scenario'}): {verdict}"
             )
         return out
 

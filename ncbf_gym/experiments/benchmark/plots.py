@@ -15,9 +15,11 @@ import numpy as np
 
 from ncbf_gym.experiments.benchmark.config import BenchmarkConfig, Cell
 from ncbf_gym.experiments.benchmark.run import CellResult
-from ncbf_gym.experiments.presets import FILTER_LABELS
 
 __all__ = ["plot_traces", "plot_safety_performance"]
+
+_TRACE_COLUMNS = 4
+"""Filters per row of :func:`plot_traces` (more filters wrap onto further rows)."""
 
 
 def _figure(figsize):
@@ -35,7 +37,8 @@ def plot_traces(
     scenario: str,
     path: str | Path,
 ) -> Path:
-    """Gap and speed of the first seed in ``scenario``: one column per filter, a line per agent."""
+    """Gap and speed of the first seed in ``scenario``: a gap and a speed panel per filter
+    (:data:`_TRACE_COLUMNS` filters per row), a line per agent."""
     import matplotlib
 
     from ncbf_gym.experiments.plots import DPI
@@ -50,10 +53,13 @@ def plot_traces(
     agents = list(config.agents)
     cmap = matplotlib.colormaps["tab10"]
     n = len(config.filters)
-    fig = _figure((3.4 * n, 5.4))
-    axes = fig.subplots(2, n, squeeze=False, sharex=True)
+    ncols = min(n, _TRACE_COLUMNS)
+    groups = -(-n // ncols)  # rows of filters, each a gap and a speed row of panels
+    fig = _figure((3.4 * ncols, 2.7 * 2 * groups))
+    axes = fig.subplots(2 * groups, ncols, squeeze=False, sharex=True)
     for j, f in enumerate(config.filters):
-        ax_z, ax_v = axes[0, j], axes[1, j]
+        g, col = divmod(j, ncols)
+        ax_z, ax_v = axes[2 * g, col], axes[2 * g + 1, col]
         for i, a in enumerate(agents):
             tr = traces.get((a, f))
             if tr is None:
@@ -64,12 +70,17 @@ def plot_traces(
                 ax_v.plot(tr["t"], tr["v_lead"], color="k", ls="--", lw=1.0, label="lead")
         ax_z.axhline(params.a0, color="r", lw=0.8, ls=":")
         ax_z.axhline(0.0, color="k", lw=0.6)
-        ax_z.set_title(FILTER_LABELS[f])
+        ax_z.set_title(config.filter_label(f), fontsize=9)
         ax_z.set_ylim(bottom=-5.0)
         ax_v.set_xlabel("t [s]")
-        if j == 0:
+        ax_v.xaxis.set_tick_params(labelbottom=True)
+        if col == 0:
             ax_z.set_ylabel("gap z [m] (dotted: a0)")
             ax_v.set_ylabel("speed v [m/s]")
+    for j in range(n, groups * ncols):  # the empty panels of the last row of filters
+        g, col = divmod(j, ncols)
+        axes[2 * g, col].set_visible(False)
+        axes[2 * g + 1, col].set_visible(False)
     handles, labels = axes[0, 0].get_legend_handles_labels()
     h2, l2 = axes[1, 0].get_legend_handles_labels()
     fig.legend(handles + h2, labels + l2, loc="outside right upper", fontsize=8)
@@ -115,7 +126,12 @@ def plot_safety_performance(
     ]
     filter_handles = [
         Line2D(
-            [], [], color="grey", marker=markers[j % len(markers)], ls="", label=FILTER_LABELS[f]
+            [],
+            [],
+            color="grey",
+            marker=markers[j % len(markers)],
+            ls="",
+            label=config.filter_label(f),
         )
         for j, f in enumerate(config.filters)
     ]

@@ -15,17 +15,26 @@ import numpy as np
 
 from ncbf_gym.experiments.benchmark.config import BenchmarkConfig, ScenarioSpec
 from ncbf_gym.experiments.metrics import METRICS
-from ncbf_gym.experiments.presets import FILTER_LABELS
 from ncbf_gym.lead import make_lead
 from ncbf_gym.params import ACCParams
 
-__all__ = ["MEAN_STD_METRICS", "within_capability", "summarize", "summary_markdown"]
+__all__ = [
+    "MEAN_STD_METRICS",
+    "JERK_SCENARIO",
+    "within_capability",
+    "within_declaration",
+    "summarize",
+    "summary_markdown",
+]
 
 MEAN_STD_METRICS = tuple(
     m for m in METRICS if m not in ("collision", "steps_below_a0", "min_gap", "min_ttc")
 )
 """The metrics a cell summarises as mean and std over its episodes (collisions are counted,
 ``min_gap`` and ``min_ttc`` are the worst episode's)."""
+JERK_SCENARIO = "brake"
+"""The scenario whose mean |jerk| per filter and agent ``summary.md`` tables on its own
+(the lead braking to a stop: where a filter's stop-go shows)."""
 
 
 def _mean_std(values: Sequence[float]) -> tuple[float, float]:
@@ -33,10 +42,47 @@ def _mean_std(values: Sequence[float]) -> tuple[float, float]:
     return float(np.mean(a)), float(np.std(a))
 
 
+def within_declaration(spec: ScenarioSpec, params: ACCParams, lead_decel: float) -> bool:
+    """Whether the scenario's lead brakes at most at ``lead_decel`` [m/s^2] (the lead a
+    filter's guard declares); ``False`` for a lead whose hardest braking is unknown."""
+    decel = make_lead(spec.lead_spec(), params).max_decel
+    return decel is not None and decel <= lead_decel + 1e-12
+
+
 def within_capability(spec: ScenarioSpec, params: ACCParams) -> bool:
     """Whether the scenario's lead brakes at most as hard as the ego can (``cd g``)."""
-    decel = make_lead(spec.lead_spec(), params).max_decel
-    return decel is not None and decel <= params.cd * params.g + 1e-12
+    return within_declaration(spec, params, params.cd * params.g)
+
+
+def _declared_checks(
+    config: BenchmarkConfig, cells: Sequence[Mapping[str, Any]]
+) -> dict[str, dict[str, Any]]:
+    """Per filter with a guard: its collided and below-a0 episodes on the scenarios within
+    its declared lead (all agents), and the cells that had any."""
+    params = config.acc_params
+    out: dict[str, dict[str, Any]] = {}
+    for f, spec in config.filters.items():
+        if not spec.has_guard():
+            continue
+        decel = config.lead_decel_of(f)
+        scen = [s for s, sc in config.scenarios.items() if within_declaration(sc, params, decel)]
+        mine = [c for c in cells if c["filter"] == f and c["scenario"] in scen]
+        failing = [
+            [c["agent"], c["scenario"], c["collisions"], c["violating_episodes"]]
+            for c in mine
+            if c["collisions"] or c["violating_episodes"]
+        ]
+        out[f] = {
+            "filter": config.filter_label(f),
+            "lead_decel": decel,
+            "scenarios": scen,
+            "episodes": sum(c["episodes"] for c in mine),
+            "collided": sum(c["collisions"] for c in mine),
+            "violating": sum(c["violating_episodes"] for c in mine),
+            "failing_cells": failing,
+            "safe": bool(mine) and not failing,
+        }
+    return out
 
 
 def summarize(
@@ -48,11 +94,14 @@ def summarize(
         ``cells``: per (agent, filter, scenario): ``episodes``, mean and std of
         ``reward``, ``cost``, ``rmse_vT``, ``rmse_ref``, ``mean_abs_jerk``,
         ``interventions``, ``intervention_rate``, ``mean_correction``,
-        ``infeasible_steps``, ``fallback_steps``; ``collisions`` (episodes),
-        ``violating_episodes``, worst ``min_gap`` and ``min_ttc``,
+        ``infeasible_steps``, ``fallback_steps``, ``relaxed_steps``; ``collisions``
+        (episodes), ``violating_episodes``, worst ``min_gap`` and ``min_ttc``,
         ``mean_solve_time_us``; ``collisions``: per filter and scenario, the collided
-        episodes of all agents; ``scenarios``: per scenario, ``within_capability``;
-        ``checks``: the claims the README relies on.
+        episodes of all agents; ``filters``: per filter label, its ``preset``, display
+        ``label``, ``options`` and declared ``lead_decel`` [m/s^2]; ``scenarios``: per
+        scenario, ``within_capability``; ``checks``: the claims the README relies on:
+        ``within_declaration``, per filter with a guard, its collided and below-a0
+        episodes on the scenarios within its declared lead (``safe``: none).
     """
     params = config.acc_params
     by_cell: dict[tuple[str, str, str], list[Mapping[str, Any]]] = {}
@@ -94,23 +143,24 @@ def summarize(
         for f in config.filters
     }
     capable = {s: within_capability(spec, params) for s, spec in config.scenarios.items()}
-    checks: dict[str, Any] = {}
-    if "ncbf" in config.filters:
-        bad = [
-            (c["agent"], c["scenario"], c["collisions"])
-            for c in cells
-            if c["filter"] == "ncbf" and capable[c["scenario"]] and c["collisions"]
-        ]
-        checks["ncbf_guard_collision_free_within_capability"] = not bad
-        checks["ncbf_guard_collisions_within_capability"] = bad
+    filters = {
+        f: {
+            "preset": spec.preset,
+            "label": config.filter_label(f),
+            "options": spec.option_dict(),
+            "lead_decel": config.lead_decel_of(f),
+        }
+        for f, spec in config.filters.items()
+    }
     return {
         "cells": cells,
         "collisions": collisions,
+        "filters": filters,
         "scenarios": {
             s: {"within_capability": capable[s], **spec.to_dict()}
             for s, spec in config.scenarios.items()
         },
-        "checks": checks,
+        "checks": {"within_declaration": _declared_checks(config, cells)},
     }
 
 
@@ -143,6 +193,7 @@ _SCENARIO_COLUMNS = (
     "interventions",
     "infeasible",
     "fallback",
+    "relaxed",
     "solve [us]",
 )
 """Columns of a scenario's table in ``summary.md``."""
@@ -170,7 +221,9 @@ def _intro(config: BenchmarkConfig, summary: Mapping[str, Any], seconds: float |
         + ".",
         "Reward: the env's return (higher is better, at most "
         f"{config.max_steps}); cost: steps with gap z < a0 = {params.a0:g} m "
-        "(Safety-Gymnasium convention). Mean ± std over seeds.",
+        "(Safety-Gymnasium convention). Mean ± std over seeds. Every filter declares the "
+        f"lead braking at most at lead_decel = {config.declared_lead_decel:g} m/s^2 "
+        "unless its name says otherwise (only a guard depends on it).",
     ]
 
 
@@ -209,7 +262,12 @@ def _filter_scenario_table(
     for f in config.filters:
         per = summary["collisions"][f]
         lines.append(
-            _row([FILTER_LABELS[f], *[f"{per[s][count]}/{per[s]['episodes']}" for s in scen]])
+            _row(
+                [
+                    config.filter_label(f),
+                    *[f"{per[s][count]}/{per[s]['episodes']}" for s in scen],
+                ]
+            )
         )
     return lines
 
@@ -222,7 +280,8 @@ def _collisions_section(config: BenchmarkConfig, summary: Mapping[str, Any]) -> 
         *_filter_scenario_table(config, summary, "collided"),
         "",
         "(*) the lead brakes harder than the ego can (beyond capability): no filter can "
-        "promise z >= a0 from every state.",
+        "promise z >= a0 from every state; a guard that declares such a lead (lead_decel) "
+        "promises it from the states of its declared safe set.",
     ]
 
 
@@ -252,7 +311,7 @@ def _reward_cost_section(config: BenchmarkConfig, summary: Mapping[str, Any]) ->
         f"Mean over the scenarios within capability ({', '.join(capable)}) and their "
         "seeds; collided episodes in brackets.",
         "",
-        _row(["agent", *[FILTER_LABELS[f] for f in config.filters]]),
+        _row(["agent", *[config.filter_label(f) for f in config.filters]]),
         _rule(len(config.filters) + 1),
     ]
     for a in config.agents:
@@ -269,6 +328,60 @@ def _reward_cost_section(config: BenchmarkConfig, summary: Mapping[str, Any]) ->
             text = f"{reward:.1f} / {cost:.1f}"
             vals.append(text + (f" ({crashed}/{episodes})" if crashed else ""))
         lines.append(_row([a, *vals]))
+    return lines
+
+
+def _declared_section(config: BenchmarkConfig, summary: Mapping[str, Any]) -> list[str]:
+    """Per filter with a guard: the scenarios within its declared lead and its collided and
+    below-a0 episodes there (all agents); no lines without such a filter."""
+    checks = summary["checks"]["within_declaration"]
+    if not checks:
+        return []
+    lines = [
+        "## Filters with a guard, on the scenarios within their declared lead",
+        "",
+        "Episodes (all agents) whose lead brakes at most at the lead_decel the filter declares.",
+        "",
+        _row(["filter", "lead_decel [m/s^2]", "scenarios", "collided", "below a0", "safe"]),
+        _rule(6),
+    ]
+    for c in checks.values():
+        n = c["episodes"]
+        lines.append(
+            _row(
+                [
+                    c["filter"],
+                    f"{c['lead_decel']:.3g}",
+                    ", ".join(c["scenarios"]) or "-",
+                    f"{c['collided']}/{n}",
+                    f"{c['violating']}/{n}",
+                    "yes" if c["safe"] else "NO",
+                ]
+            )
+        )
+    return lines
+
+
+def _jerk_section(config: BenchmarkConfig, summary: Mapping[str, Any]) -> list[str]:
+    """Mean |jerk| [m/s^3] per filter and agent in :data:`JERK_SCENARIO` (mean over seeds);
+    no lines if that scenario is not in the grid."""
+    if JERK_SCENARIO not in config.scenarios:
+        return []
+    by = {(c["agent"], c["filter"]): c for c in summary["cells"] if c["scenario"] == JERK_SCENARIO}
+    lines = [
+        f"## Mean abs jerk behind the braking lead (scenario `{JERK_SCENARIO}`)",
+        "",
+        "Mean over seeds of each episode's mean abs(jerk) [m/s^3].",
+        "",
+        _row(["filter", *config.agents]),
+        _rule(len(config.agents) + 1),
+    ]
+    for f in config.filters:
+        vals = [
+            "-" if (a, f) not in by else _fmt(by[(a, f)]["mean_abs_jerk"], digits=2)
+            for a in config.agents
+        ]
+        lines.append(_row([config.filter_label(f), *vals]))
     return lines
 
 
@@ -289,10 +402,11 @@ def _scenario_section(
             c = by.get((a, f))
             if c is None:
                 continue
-            solve = "-" if f == "none" else f"{c['mean_solve_time_us']:.0f}"
+            unfiltered = config.filters[f].preset == "none"
+            solve = "-" if unfiltered else f"{c['mean_solve_time_us']:.0f}"
             vals = [
                 a,
-                FILTER_LABELS[f],
+                config.filter_label(f),
                 _fmt(c["reward"], c["reward_std"]),
                 _fmt(c["cost"], c["cost_std"]),
                 f"{c['collisions']}/{c['episodes']}",
@@ -304,6 +418,7 @@ def _scenario_section(
                 _fmt(c["interventions"], c["interventions_std"]),
                 _fmt(c["infeasible_steps"], c["infeasible_steps_std"]),
                 _fmt(c["fallback_steps"], c["fallback_steps_std"]),
+                _fmt(c["relaxed_steps"], c["relaxed_steps_std"]),
                 solve,
             ]
             lines.append(_row(vals))
@@ -330,6 +445,8 @@ def summary_markdown(
         _collisions_section(config, summary),
         _below_a0_section(config, summary),
         _reward_cost_section(config, summary),
+        _declared_section(config, summary),
+        _jerk_section(config, summary),
         *[_scenario_section(config, summary, s) for s in config.scenarios],
     ]
     return "\n\n".join("\n".join(lines) for lines in sections if lines) + "\n"

@@ -74,8 +74,9 @@ def _episode(cell: Cell, seed: int) -> tuple[Trajectory, float]:
         params=params,
         max_episode_steps=cell.max_steps,
     )
-    env = wrap_filter(env, cell.filter, time_solver=True)
-    filtered = FILTERS[cell.filter] is not None
+    preset = cell.filter_spec.preset
+    env = wrap_filter(env, preset, time_solver=True, **cell.filter_spec.option_dict())
+    filtered = FILTERS[preset] is not None
     agent = cell.agent_spec.build(params)
     agent.reset(seed)
     obs, _ = env.reset(seed=seed)
@@ -94,17 +95,28 @@ def _episode(cell: Cell, seed: int) -> tuple[Trajectory, float]:
                 record.read(info, record.INTERVENED),
                 record.read(info, record.FEASIBLE),
                 record.read(info, record.FALLBACK),
+                record.read(info, record.RELAXED),
                 float(reward),
                 info["cost"],
                 record.read(info, record.SOLVE_TIME),
             )
         else:
-            rec = (info["u"], info["u"], False, True, False, float(reward), info["cost"], 0.0)
+            rec = (
+                info["u"],
+                info["u"],
+                False,
+                True,
+                False,
+                False,
+                float(reward),
+                info["cost"],
+                0.0,
+            )
         steps.append(rec)
         done = terminated or truncated
     env.close()
     s = np.asarray(states, dtype=np.float64)
-    cols = list(zip(*steps, strict=True)) if steps else [()] * 8
+    cols = list(zip(*steps, strict=True)) if steps else [()] * 9
     traj = Trajectory(
         v=s[:, 0],
         z=s[:, 1],
@@ -114,9 +126,10 @@ def _episode(cell: Cell, seed: int) -> tuple[Trajectory, float]:
         intervened=cols[2],
         feasible=cols[3],
         fallback=cols[4],
-        reward=cols[5],
-        cost=cols[6],
-        solve_time=cols[7],
+        relaxed=cols[5],
+        reward=cols[6],
+        cost=cols[7],
+        solve_time=cols[8],
     )
     return traj, float(np.max(traj.solve_time)) if traj.steps else 0.0
 
