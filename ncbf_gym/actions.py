@@ -17,7 +17,7 @@ import numpy as np
 from ncbf_gym.errors import ConfigError, InputError
 from ncbf_gym.params import ACCParams
 
-__all__ = ["ForceMap", "scalar_action"]
+__all__ = ["ForceMap", "batch_actions", "scalar_action"]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -78,29 +78,97 @@ class ForceMap:
         return min(max(a, self.low), self.high)
 
 
-def scalar_action(action: Any, expected: str = "a number in [-1, 1]") -> float:
+_NUMERIC_KINDS = frozenset("fiu")
+"""The numpy dtype kinds an action may have: float, signed and unsigned integer (not bool,
+complex, strings, bytes or objects)."""
+
+
+def _numeric_array(action: Any, what: str, expected: str) -> np.ndarray:
+    """``action`` as a numpy array of a float or integer dtype, else an ``InputError``."""
+    if isinstance(action, (str, bytes)):
+        raise InputError(f"{what}={action!r} is a string: expected {expected}")
+    try:
+        arr = np.asarray(action)
+    except (TypeError, ValueError) as exc:  # a ragged sequence
+        raise InputError(
+            f"{what}={action!r} is not an array of numbers: expected {expected}"
+        ) from exc
+    if arr.dtype.kind not in _NUMERIC_KINDS:
+        raise InputError(
+            f"{what}={action!r} has dtype {arr.dtype} (not a float or integer dtype): "
+            f"expected {expected}"
+        )
+    return arr
+
+
+def scalar_action(
+    action: Any, expected: str = "a number in [-1, 1]", shape: tuple[int, ...] = (1,)
+) -> float:
     """The single finite number an action holds, as a float.
 
+    Accepted: a numpy array of a float or integer dtype whose shape is the action space's
+    ``shape`` (Gymnasium's convention: ``Box(shape=(1,))`` takes ``(1,)`` arrays) or ``()``
+    (a 0-d array or numpy scalar, as ``SyncVectorEnv`` passes the rows of ``(n,)``
+    actions); a Python ``float`` or ``int``; a list or tuple that makes such an array.
+
     Args:
-        action: A number or an array of one element (any float or integer dtype).
-        expected: What a valid action is, for the error message.
+        action: The action.
+        expected: What a valid action is, for the error message (e.g. ``"a number in
+            [-1, 1]"``).
+        shape: The shape of the action space.
 
     Raises:
-        InputError: The action is not numeric, has more than one element, or is NaN or
-            infinite.
+        InputError: The action is a string, a bool, of a non-numeric dtype (object,
+            complex, bool, str), of another shape (e.g. ``(1, 1)`` or ``(2,)``), or NaN
+            or infinite; the message names the action and the expected shape.
     """
     if type(action) is float:  # the lean paths: an already-scalar action,
         a = action
-    elif type(action) is np.ndarray and action.size == 1 and action.dtype.kind == "f":
+    elif (
+        type(action) is np.ndarray
+        and action.dtype.kind == "f"
+        and (action.shape == shape or action.ndim == 0)
+    ):
         a = float(action.item())  # or one float element (float32 -> float64 is exact)
     else:
-        try:
-            arr = np.asarray(action, dtype=np.float64)
-        except (TypeError, ValueError) as exc:
-            raise InputError(f"action={action!r} is not {expected}") from exc
-        if arr.size != 1:
-            raise InputError(f"action={action!r} has shape {arr.shape}: expected shape (1,)")
-        a = float(arr.reshape(-1)[0])
+        full = f"{expected} as an array of shape {shape} (or a single number)"
+        if type(action) is int:
+            arr = np.asarray(float(action))
+        else:
+            arr = _numeric_array(action, "action", full)
+        if arr.shape != shape and arr.ndim != 0:
+            raise InputError(f"action={action!r} has shape {arr.shape}: expected {full}")
+        a = float(arr.item())
     if not math.isfinite(a):
         raise InputError(f"action={action!r} is not finite: expected {expected}")
     return a
+
+
+def batch_actions(actions: Any, n: int, expected: str = "numbers in [-1, 1]") -> np.ndarray:
+    """The actions of ``n`` environments of a ``Box(shape=(1,))`` each, as float64 ``(n,)``.
+
+    Accepted: a numpy array (or a list that makes one) of a float or integer dtype of
+    shape ``(n, 1)`` (Gymnasium's batched space) or ``(n,)`` (one number per environment,
+    which ``SyncVectorEnv`` also accepts: each row is a 0-d action). Finiteness is checked
+    by the caller (an environment that is being reset ignores its action).
+
+    Args:
+        actions: The actions.
+        n: The number of environments.
+        expected: What a valid action is, for the error message.
+
+    Raises:
+        InputError: A string, a non-numeric dtype (object, complex, bool, str) or another
+            shape (e.g. ``(n, 2)`` or ``(1, n)``); the message names the actions and the
+            expected shape.
+    """
+    if type(actions) is np.ndarray and actions.dtype.kind == "f":
+        arr = actions  # the lean path: a float array
+    else:
+        arr = _numeric_array(actions, "actions", f"{expected}, an array of shape ({n}, 1)")
+    if arr.shape != (n, 1) and arr.shape != (n,):
+        raise InputError(
+            f"actions={actions!r} have shape {arr.shape}: expected {expected}, an array of "
+            f"shape ({n}, 1) (or ({n},))"
+        )
+    return arr.astype(np.float64, copy=False).reshape(n)

@@ -6,10 +6,11 @@
 mapped linearly from its bounds onto the input limits ``[-cd M g, ca M g]`` (true for
 :class:`~ncbf_gym.envs.acc.ACCEnv`, also under ``RescaleAction``).
 
-Each step: the policy's action -> force ``u_nominal`` [N] -> ``SafetyFilter.certify`` ->
-``u_safe`` -> the action of ``u_safe`` -> ``env.step``. An action the filter leaves alone is
-passed on unchanged, bit for bit; a corrected one is passed as float64, so that the force
-the environment applies equals ``u_safe`` to ~1e-12 N.
+Each step: the policy's action -> clipped to the action Box -> its force ``u_nominal`` [N]
+-> ``SafetyFilter.certify`` -> ``u_safe`` -> the action of ``u_safe`` -> ``env.step``. An
+action within the Box that the filter leaves alone is passed on unchanged, bit for bit; a
+clipped or corrected one is passed as float64, so that the force the environment applies
+equals ``u_safe`` to ~1e-12 N.
 
 The record each step writes into ``info`` (the per-step ``safety/...`` keys and the running
 episode totals, with their units and types) and the JSON lines of the intervention log are
@@ -25,10 +26,14 @@ With ``log_path``, every step where the filter intervened or the QP was infeasib
 appended to that file as one JSON object per line (:data:`ncbf_gym.filter.record.LOG_FIELDS`),
 readable with ``pandas.read_json(path, lines=True)``. Give each environment its own file.
 
-Bad input: a NaN or infinite action, or one that is not a single number, raises
-``InputError``. An action outside the Box is certified like any other: its force lies
-outside the input limits, the filter clips it (:data:`~ncbf_gym.filter.record.ACTIVE` is
-``"input"``) and the step counts as an intervention.
+Actions: those of ``ACC-v0`` (:func:`ncbf_gym.actions.scalar_action`): an array of the
+Box's shape, of a float or integer dtype, or a single number; a string, another shape, a
+non-numeric dtype, NaN or infinity raises ``InputError`` naming the action and the expected
+shape. An action outside the Box is clipped to it, as Gymnasium's ``ClipAction`` does,
+before the filter sees it: ``info["action_clipped"]`` is True exactly then, the record
+keeps the action as it came (:data:`~ncbf_gym.filter.record.ACTION_RAW`) and the force of
+the clipped one (:data:`~ncbf_gym.filter.record.U_NOMINAL`), and the clipping alone is not
+an intervention (the filter corrects the force of the clipped action, if at all).
 """
 
 from __future__ import annotations
@@ -42,7 +47,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from ncbf_gym.actions import ForceMap, scalar_action
+from ncbf_gym.actions import ForceMap, batch_actions, scalar_action
 from ncbf_gym.errors import ConfigError, InputError
 from ncbf_gym.filter import INTERVENTION_TOL, SafetyFilter, record
 from ncbf_gym.filter.backends import QPBackend
@@ -178,6 +183,7 @@ class SafetyFilterWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         self.log_path = log_path
         self._log_file = None
         self.force_map = ForceMap.of(params, lo, hi)  # this action space -> forces [N]
+        self._lo, self._hi = lo, hi
         self._expected = f"an action in [{lo}, {hi}]"
         self._shape = env.action_space.shape
         self._inner = unwrapped
@@ -212,7 +218,10 @@ class SafetyFilterWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         return obs, info
 
     def step(self, action: Any) -> tuple[Any, float, bool, bool, dict[str, Any]]:
-        a = scalar_action(action, self._expected)
+        a_raw = scalar_action(action, self._expected, self._shape)
+        lo, hi = self._lo, self._hi
+        clipped = a_raw < lo or a_raw > hi  # clipped to the Box, as ClipAction does
+        a = lo if a_raw < lo else (hi if a_raw > hi else a_raw)
         u_nom = self.force_map.force(a)  # [N]
         inner = self._inner
         v, z, v_lead = inner.acc_state
@@ -239,11 +248,11 @@ class SafetyFilterWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
             relaxation = float(res.relaxation)
             failed = status.startswith("failed")
             solve_time = float(res.solve_time) if self.time_solver else 0.0
-        if u_safe == u_nom:  # left alone: the policy's action goes on as it came
+        if u_safe == u_nom and not clipped:  # left alone: the action goes on as it came
             a_safe = a
             obs, reward, terminated, truncated, info = self.env.step(action)
         else:
-            a_safe = self.force_map.action(u_safe, clip=True)
+            a_safe = a if u_safe == u_nom else self.force_map.action(u_safe, clip=True)
             obs, reward, terminated, truncated, info = self.env.step(
                 np.array([a_safe]) if self._shape == (1,) else np.full(self._shape, a_safe)
             )
@@ -252,6 +261,8 @@ class SafetyFilterWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
                 "the env's info already has safety/ keys: is there a second safety filter "
                 "inside this SafetyFilterWrapper?"
             )
+        # Clipped here, or (an env's own flag) by the env itself.
+        info["action_clipped"] = clipped or bool(info.get("action_clipped", False))
         correction = u_safe - u_nom
         abs_corr = abs(correction)
         intervened = abs_corr > INTERVENTION_TOL
@@ -261,6 +272,7 @@ class SafetyFilterWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         totals.add(intervened, feasible, fallback, relaxed, failed, abs_corr, gap)
         record.write_step(
             info,
+            a_raw,
             u_nom,
             u_safe,
             a_safe,
@@ -436,6 +448,7 @@ class VectorSafetyFilterWrapper(gym.vector.VectorWrapper):
         )
         self.time_solver = bool(time_solver)
         self.force_map = ForceMap.of(params, lo, hi)
+        self._lo, self._hi = lo, hi
         self._expected = f"actions in [{lo}, {hi}]"
         n = self.num_envs
         self._totals = VectorTotals(n, params.a0)
@@ -465,14 +478,8 @@ class VectorSafetyFilterWrapper(gym.vector.VectorWrapper):
 
     def step(self, actions: Any) -> tuple[Any, np.ndarray, np.ndarray, np.ndarray, dict]:
         n = self.num_envs
-        try:
-            a = np.asarray(actions, dtype=np.float64)
-        except (TypeError, ValueError) as exc:
-            raise InputError(f"actions={actions!r} are not {self._expected}") from exc
-        if a.size != n:
-            raise InputError(f"actions have shape {a.shape}: expected ({n}, 1)")
-        shape = a.shape
-        a = a.reshape(n)
+        a = batch_actions(actions, n, self._expected)
+        shape = (n, 1) if np.ndim(actions) == 2 else (n,)
         inner = self.env.unwrapped
         resets = inner.autoreset_mask
         any_reset = resets.any()
@@ -486,6 +493,10 @@ class VectorSafetyFilterWrapper(gym.vector.VectorWrapper):
                 )
         if any_reset:
             a = np.where(resets, 0.0, a)  # an ignored action; keeps the certify input finite
+        a_raw = a
+        lo, hi = self._lo, self._hi
+        clipped = (a < lo) | (a > hi)  # clipped to the Box, as ClipAction does
+        a = np.minimum(np.maximum(a, lo), hi)
         v, z, v_lead = inner.acc_states
         u_nom = self.force_map.force(a)  # [N]
         res = self.safety_filter.certify(v, z, v_lead, u_nom)
@@ -496,6 +507,8 @@ class VectorSafetyFilterWrapper(gym.vector.VectorWrapper):
                 "the vector env's info already has safety/ keys: is there a second safety "
                 "filter inside this VectorSafetyFilterWrapper?"
             )
+        if "action_clipped" in info:  # clipped here, or by the env itself
+            info["action_clipped"] = clipped | info["action_clipped"]
         z_next = inner.acc_states[1].copy()
         if self.safety_filter.backend is not None:  # the analytic path never fails
             failed = np.char.startswith(res.status.astype(str), "failed")
@@ -516,6 +529,7 @@ class VectorSafetyFilterWrapper(gym.vector.VectorWrapper):
         step: dict[str, Any] = {}
         record.write_step(
             step,
+            a_raw,
             u_nom,
             res.u,
             a_safe,

@@ -208,14 +208,13 @@ def test_untouched_actions_pass_bit_for_bit():
         assert x[0].tobytes() == y[0].tobytes() and x[1:4] == y[1:4]
 
 
-def test_out_of_range_actions_are_certified_as_interventions():
+def test_out_of_range_actions_are_clipped_before_the_filter():
     env = SafetyFilterWrapper(ACCEnv(v0=10.0))
     env.reset(seed=0)
     _, _, _, _, info = env.step(np.array([5.0]))
-    assert info["safety/u_nominal"] == pytest.approx(5.0 * PARAMS.u_max)
-    assert info["safety/u_safe"] <= PARAMS.u_max
-    assert info["safety/intervened"] and info["safety/active"] == "input"
-    assert not info["action_clipped"]  # the env received an action inside [-1, 1]
+    assert info["safety/u_nominal"] == PARAMS.u_max  # the force of the clipped action 1.0
+    assert info["safety/action_raw"] == 5.0
+    assert info["action_clipped"]  # the policy's action was outside [-1, 1]
 
 
 @pytest.mark.parametrize(

@@ -90,9 +90,12 @@ class ACCEnv(ACCInterface, gym.Env):
     | 0   | traction force  | -1 = ``-cd M g`` brake | +1 = ``ca M g`` thrust | -    |
 
     With the paper's values ``[-1, 1] -> [-6474.6, 6474.6] N`` (0.4 g each way). An action
-    outside ``[-1, 1]`` is clipped to it (``info["action_clipped"]`` is then True); a NaN or
-    infinite action, or one that is not a single number, raises ``InputError``. Actions of
-    any float dtype are accepted; float64 is used as given (no rounding to float32).
+    outside ``[-1, 1]`` is clipped to it, as Gymnasium's ``ClipAction`` does
+    (``info["action_clipped"]`` is True exactly then). Accepted: an array of shape ``(1,)``
+    of any float or integer dtype (float64 is used as given, no rounding to float32), a 0-d
+    array or numpy scalar, a Python float or int. A string, another shape (e.g. ``(1, 1)``),
+    a non-numeric dtype (bool, complex, object, str), NaN or infinity raises ``InputError``
+    naming the action and the expected shape (:func:`ncbf_gym.actions.scalar_action`).
 
     ## Observation Space
 

@@ -346,8 +346,8 @@ class ACCHighwayEnv(ACCInterface, HighwayEnv):
     | 0   | traction force  | -1 = ``-cd M g`` brake | +1 = ``ca M g`` thrust | -    |
 
     With the paper's values ``[-1, 1] -> [-6474.6, 6474.6] N``. An action outside
-    ``[-1, 1]`` is clipped (``info["action_clipped"]``); a NaN or infinite action, or one
-    that is not a single number, raises ``InputError``.
+    ``[-1, 1]`` is clipped (``info["action_clipped"]`` is True exactly then); the actions
+    accepted and refused (``InputError``) are those of ``ACC-v0``.
 
     ## Observation Space
 

@@ -25,6 +25,7 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
 from ncbf_gym import dynamics
+from ncbf_gym.actions import batch_actions
 from ncbf_gym.envs.acc import ACCEnv, _draw
 from ncbf_gym.errors import ConfigError, InputError
 from ncbf_gym.lead import CallableLead, RandomLead, make_lead
@@ -40,8 +41,11 @@ class ACCVectorEnv(VectorEnv):
 
     Observation, action, reward, termination and ``info`` keys are those of
     :class:`~ncbf_gym.envs.acc.ACCEnv`, batched: observations ``(num_envs, 3)`` float32,
-    actions ``(num_envs, 1)`` in ``[-1, 1]``, and ``info`` as Gymnasium vector envs shape
-    it (an array per key and a boolean mask ``"_key"`` of the environments that have it).
+    actions ``(num_envs, 1)`` in ``[-1, 1]`` (or ``(num_envs,)``; any other shape, a string
+    or a non-numeric dtype raises ``InputError``; an action outside ``[-1, 1]`` is clipped
+    to it and flagged in ``action_clipped``, as in ``ACCEnv``), and ``info`` as Gymnasium
+    vector envs shape it (an array per key and a boolean mask ``"_key"`` of the
+    environments that have it).
     On the step after an environment terminates or truncates, that environment is reset
     (its action is ignored, its reward is 0) and its ``info`` holds only ``t``.
 
@@ -259,13 +263,7 @@ class ACCVectorEnv(VectorEnv):
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
         self._check_ready("step()")
         n = self.num_envs
-        try:
-            a = np.asarray(actions, dtype=np.float64)
-        except (TypeError, ValueError) as exc:
-            raise InputError(f"actions={actions!r} are not numbers in [-1, 1]") from exc
-        if a.shape not in ((n, 1), (n,)):
-            raise InputError(f"actions have shape {a.shape}: expected ({n}, 1)")
-        a = a.reshape(n)
+        a = batch_actions(actions, n)
         resets = self._autoreset
         bad = ~np.isfinite(a) & ~resets
         if np.any(bad):

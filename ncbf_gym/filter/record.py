@@ -70,6 +70,7 @@ class Field(NamedTuple):
 
 
 # ---------------------------------------------------------------------- per-step keys
+ACTION_RAW = "safety/action_raw"
 U_NOMINAL = "safety/u_nominal"
 U_SAFE = "safety/u_safe"
 ACTION_SAFE = "safety/action_safe"
@@ -87,7 +88,19 @@ SOLVER_STATUS = "safety/solver_status"
 SOLVE_TIME = "safety/solve_time"
 
 STEP_FIELDS = (
-    Field(U_NOMINAL, "N", "force the policy asked for (may lie outside the limits)", float),
+    Field(
+        ACTION_RAW,
+        "-",
+        "action the policy gave, as it came (may lie outside the action Box; "
+        'info["action_clipped"] says whether it did)',
+        float,
+    ),
+    Field(
+        U_NOMINAL,
+        "N",
+        "force of the policy's action clipped to the action Box, within [-cd M g, ca M g]",
+        float,
+    ),
     Field(U_SAFE, "N", "certified force, always within [-cd M g, ca M g]", float),
     Field(ACTION_SAFE, "-", "action passed to the environment", float),
     Field(INTERVENED, "-", "abs(u_safe - u_nominal) > INTERVENTION_TOL (1e-2 N)", bool),
@@ -186,6 +199,7 @@ _LOG_OWN = (
     Field("v_lead", "m/s", "lead speed of the state that was certified", float),
 )
 _LOG_FROM_STEP = (
+    ("action_raw", ACTION_RAW),
     ("u_nominal", U_NOMINAL),
     ("u_safe", U_SAFE),
     ("correction", CORRECTION),
@@ -234,6 +248,7 @@ def log_line(
 # ---------------------------------------------------------------------- writing a step
 def write_step(
     info: dict[str, Any],
+    action_raw: Any,
     u_nominal: Any,
     u_safe: Any,
     action_safe: Any,
@@ -255,6 +270,7 @@ def write_step(
     The arguments are the fields' values (scalars, or arrays for a vector env), in the
     units of :data:`STEP_FIELDS`. One store per key: faster than building a dict.
     """
+    info[ACTION_RAW] = action_raw
     info[U_NOMINAL] = u_nominal
     info[U_SAFE] = u_safe
     info[ACTION_SAFE] = action_safe
