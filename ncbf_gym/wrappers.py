@@ -25,6 +25,9 @@ outside this wrapper), for ``gymnasium.wrappers.RecordEpisodeStatistics`` and
 With ``log_path``, every step where the filter intervened or the QP was infeasible is
 appended to that file as one JSON object per line (:data:`ncbf_gym.filter.record.LOG_FIELDS`),
 readable with ``pandas.read_json(path, lines=True)``. Give each environment its own file.
+The wrapper checks when it is built that the file can be written (a ``ConfigError`` naming
+the path and the reason otherwise: a missing folder, a directory, no permission) and opens
+it, for appending, at the first line it writes.
 
 Actions: those of ``ACC-v0`` (:func:`ncbf_gym.actions.scalar_action`): an array of the
 Box's shape, of a float or integer dtype, or a single number; a string, another shape, a
@@ -100,6 +103,36 @@ def _fit(owner: str, unwrapped: Any, space: Any) -> tuple[ACCParams, float, floa
     return params, lo, hi
 
 
+def _check_log_path(path: str) -> None:
+    """A ``ConfigError`` naming ``path`` and the reason if it cannot be appended to.
+
+    Opens the file for appending and closes it at once; a file that did not exist is
+    removed again, so that, as before, the log appears with its first line.
+    """
+    existed = os.path.lexists(path)
+    try:
+        if os.path.isdir(path):
+            raise IsADirectoryError(21, "Is a directory")
+        fd = os.open(path, os.O_WRONLY | os.O_APPEND | os.O_CREAT)
+    except OSError as exc:
+        folder = os.path.dirname(os.path.abspath(path))
+        if isinstance(exc, IsADirectoryError):
+            reason = "it is a directory"
+        elif isinstance(exc, FileNotFoundError | NotADirectoryError) and not os.path.isdir(folder):
+            reason = f"its folder {folder!r} does not exist (or is not a directory)"
+        elif isinstance(exc, PermissionError):
+            reason = "permission denied"
+        else:
+            reason = exc.strerror or str(exc)
+        raise ConfigError(
+            f"log_path={path!r} cannot be written: {reason}; expected a file in an existing, "
+            "writable folder"
+        ) from None
+    os.close(fd)
+    if not existed:
+        os.remove(path)
+
+
 class SafetyFilterWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
     """Project every action onto the safe inputs of the ACC model before the env sees it.
 
@@ -112,7 +145,8 @@ class SafetyFilterWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         solver: ``"analytic"`` (exact, default), ``"proxsuite"``, a qpsolvers name or a
             :class:`~ncbf_gym.filter.backends.QPBackend` instance (recorded in the env spec by
             its name).
-        log_path: File to append one JSON line per intervention to (``None``: no log).
+        log_path: File to append one JSON line per intervention to (``None``: no log);
+            checked for writing here, created at the first line.
         time_solver: Report the solve wall time in :data:`~ncbf_gym.filter.record.SOLVE_TIME`;
             off by default so that ``info`` is a deterministic function of the seed and the
             actions
@@ -124,8 +158,9 @@ class SafetyFilterWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
 
     Raises:
         ConfigError: The env does not fit (no ``acc_state`` or ``params``, an action space
-            that is not a one-dimensional finite ``Box``), or an unknown filter name or
-            option (the message lists the valid ones).
+            that is not a one-dimensional finite ``Box``), an unknown filter name or
+            option (the message lists the valid ones), or a ``log_path`` that cannot be
+            written (the message names it and why).
     """
 
     def __init__(
@@ -180,6 +215,8 @@ class SafetyFilterWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         }
         self.safety_filter = SafetyFilter(params=params, **self._config)
         self.time_solver = bool(time_solver)
+        if log_path is not None:
+            _check_log_path(log_path)
         self.log_path = log_path
         self._log_file = None
         self.force_map = ForceMap.of(params, lo, hi)  # this action space -> forces [N]
@@ -298,7 +335,13 @@ class SafetyFilterWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
     # ------------------------------------------------------------------ log
     def _log(self, v: float, z: float, v_lead: float, info: dict[str, Any]) -> None:
         if self._log_file is None:
-            self._log_file = open(self.log_path, "a", encoding="utf-8", buffering=1)
+            try:
+                self._log_file = open(self.log_path, "a", encoding="utf-8", buffering=1)
+            except OSError as exc:  # e.g. the folder was removed since the wrapper was built
+                raise ConfigError(
+                    f"log_path={self.log_path!r} cannot be opened for appending: "
+                    f"{exc.strerror or exc}"
+                ) from exc
         k = self._k
         line = record.log_line(self.episode, k, k * self.params.dt, v, z, v_lead, info)
         self._log_file.write(line)

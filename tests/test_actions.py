@@ -1,16 +1,19 @@
 """Actions: what the envs and the filter wrappers accept and refuse, clipping to the Box,
-the record's raw and clipped values."""
+the record's raw and clipped values; and the checks of ``log_path`` at construction."""
 
 from __future__ import annotations
 
 import json
+import os
 import re
+import stat
+import sys
 
 import gymnasium as gym
 import numpy as np
 import pytest
 
-from ncbf_gym import ACCEnv, ACCParams, InputError
+from ncbf_gym import ACCEnv, ACCParams, ConfigError, InputError
 from ncbf_gym.envs.vector import ACCVectorEnv
 from ncbf_gym.filter import record
 from ncbf_gym.wrappers import SafetyFilterWrapper, VectorSafetyFilterWrapper
@@ -237,3 +240,65 @@ def test_vector_clipping_equals_scalar_bit_for_bit():
                     (np.abs(a[:, 0]) > 1.0) & out1[4]["_action_clipped"],
                 )
         assert clipped_seen > steps
+
+
+# ---------------------------------------------------------------------- log_path
+def _open_fds() -> int:
+    return len(os.listdir("/proc/self/fd"))
+
+
+def _refused(path, match: str) -> None:
+    before = _open_fds() if os.path.isdir("/proc/self/fd") else None
+    with pytest.raises(ConfigError, match=match) as exc:
+        SafetyFilterWrapper(ACCEnv(), log_path=path)
+    assert f"log_path={os.fspath(path)!r}" in str(exc.value)
+    if before is not None:
+        assert _open_fds() == before  # no handle left open by the failed check
+
+
+def test_log_path_in_a_missing_folder(tmp_path):
+    path = tmp_path / "no_such_folder" / "log.jsonl"
+    _refused(path, r"its folder .*no_such_folder' does not exist")
+    assert not path.parent.exists()
+
+
+def test_log_path_that_is_a_directory(tmp_path):
+    _refused(tmp_path, "it is a directory")
+
+
+def test_log_path_in_a_read_only_folder(tmp_path):
+    folder = tmp_path / "ro"
+    folder.mkdir()
+    folder.chmod(stat.S_IRUSR | stat.S_IXUSR)
+    try:
+        if os.access(folder, os.W_OK):  # root writes anyway
+            pytest.skip("running as root: a read-only folder is still writable")
+        _refused(folder / "log.jsonl", "permission denied")
+        assert list(folder.iterdir()) == []
+    finally:
+        folder.chmod(stat.S_IRWXU)
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="needs Linux's sysfs")
+def test_log_path_under_sys():
+    """The issue's case: sysfs refuses new files, even to root."""
+    _refused("/sys/x.jsonl", "permission denied")
+    assert not os.path.exists("/sys/x.jsonl")
+
+
+def test_valid_log_path_is_created_lazily_and_appends(tmp_path):
+    path = tmp_path / "log.jsonl"
+    env = SafetyFilterWrapper(ACCEnv(v0=10.0), log_path=path)
+    assert not path.exists()  # checked at build, created at its first line
+    env.reset(seed=0)
+    env.step(np.zeros(1))  # no intervention: nothing to log
+    assert not path.exists()
+    env.close()
+    path.write_text("earlier\n")
+    env = SafetyFilterWrapper(ACCEnv(v0=25.0, z0=30.0), log_path=path)
+    assert path.read_text() == "earlier\n"  # the check leaves an existing file alone
+    env.reset(seed=0)
+    env.step(np.ones(1))
+    env.close()
+    lines = path.read_text().splitlines()
+    assert lines[0] == "earlier" and len(lines) == 2 and json.loads(lines[1])["step"] == 0
