@@ -24,6 +24,7 @@ from ncbf_gym.experiments.benchmark import (
     load_benchmark_config,
     run_benchmark,
     run_cell,
+    summary_markdown,
 )
 from ncbf_gym.experiments.config import config_path
 from ncbf_gym.experiments.presets import FILTER_LABELS, FILTERS
@@ -335,3 +336,132 @@ def test_bad_names_on_the_command_line(tmp_path, capsys, flag, name, listed):
     err = capsys.readouterr().err
     assert name in err and listed in err
     assert not (tmp_path / "episodes.csv").exists()
+
+
+@pytest.fixture(scope="module")
+def picture_run(tmp_path_factory):
+    """A small grid with plots: a scenario within capability (brake, 0.9 cd g) and one
+    beyond (emergency_brake, 2 cd g), a crashing pair (full throttle, no filter) and
+    zero-cost pairs (the default filter)."""
+    config = load_benchmark_config().select(
+        agents=["random", "full_throttle"],
+        filters=["none", "ncbf", "hocbf"],
+        scenarios=["brake", "emergency_brake"],
+        seeds=2,
+    )
+    out = tmp_path_factory.mktemp("pictures")
+    run_benchmark(config.replace(max_steps=120, workers=1), out)
+    return config, out
+
+
+def _recomputed(rows, scenarios):
+    """Per (agent, filter): mean reward, mean cost and collided/episodes over the rows of
+    ``scenarios``, from the CSV's strings with numpy."""
+    out = {}
+    for r in rows:
+        if r["scenario"] in scenarios:
+            out.setdefault((r["agent"], r["filter"]), []).append(r)
+    return {
+        k: (
+            float(np.mean([float(r["reward"]) for r in rs])),
+            float(np.mean([float(r["cost"]) for r in rs])),
+            sum(r["collision"] == "True" for r in rs),
+            len(rs),
+        )
+        for k, rs in out.items()
+    }
+
+
+def test_safety_performance_picture_plots_the_tables_numbers(picture_run):
+    """The picture's source data (read back from its markers) equals the means recomputed
+    from episodes.csv, per panel (within / beyond capability), the zero-cost points are
+    drawn at finite pixels, and the titles and caption count the collided episodes."""
+    config, out = picture_run
+    rows = _read_csv(out / "episodes.csv")
+    data = json.loads((out / "safety_performance.json").read_text())
+    assert data["png"] == "safety_performance.png" and data["xscale"] == "symlog"
+    groups = {"within capability": ["brake"], "beyond capability": ["emergency_brake"]}
+    assert [p["scenarios"] for p in data["panels"]] == list(groups.values())
+    zero_cost = 0
+    for panel, (name, scen) in zip(data["panels"], groups.items(), strict=True):
+        expected = _recomputed(rows, scen)
+        got = {(p["agent"], p["filter"]): p for p in panel["points"]}
+        assert set(got) == set(expected) and len(got) == 6
+        for k, (reward, cost, collided, n) in expected.items():
+            p = got[k]
+            assert p["x"] == pytest.approx(cost, abs=1e-9) and p["cost"] == p["x"], k
+            assert p["y"] == pytest.approx(reward, abs=1e-9) and p["reward"] == p["y"], k
+            assert (p["collided"], p["episodes"]) == (collided, n), k
+            assert np.isfinite(p["display_x"]) and np.isfinite(p["display_y"]), k
+            zero_cost += cost == 0.0
+        collided = sum(v[2] for v in expected.values())
+        episodes = sum(v[3] for v in expected.values())
+        assert (panel["collided"], panel["episodes"]) == (collided, episodes)
+        assert name in panel["title"]
+        assert f"{collided} of {episodes} episodes ended in a collision" in panel["title"]
+        assert f"{collided}/{episodes} {name}" in " ".join(data["caption"].split())
+    assert zero_cost >= 2  # the default filter's points, drawn at cost 0
+    # full throttle without a filter crashes in both panels: hollow, with its count
+    assert all(
+        p["collided"] == p["episodes"] == 2
+        for panel in data["panels"]
+        for p in panel["points"]
+        if (p["agent"], p["filter"]) == ("full_throttle", "none")
+    )
+    assert "stops counting" in " ".join(data["caption"].split())
+    # and the summary.md reward / cost table shows the left panel's numbers
+    md = (out / "summary.md").read_text()
+    section = md.split("## Reward / cost per agent and filter", 1)[1].split("\n## ", 1)[0]
+    table = [line for line in section.splitlines() if line.startswith("| ")]
+    assert (
+        table[0] == "| agent | " + " | ".join(config.filter_label(f) for f in config.filters) + " |"
+    )
+    expected = _recomputed(rows, ["brake"])
+    for line in table[1:]:
+        agent, *cells = line.strip("| ").split(" | ")
+        for f, text in zip(config.filters, cells, strict=True):
+            reward, cost, collided, n = expected[(agent, f)]
+            numbers = text.split(" (")[0].split(" / ")
+            assert float(numbers[0]) == pytest.approx(reward, abs=0.051)
+            assert float(numbers[1]) == pytest.approx(cost, abs=0.051)
+            assert (f"({collided}/{n})" in text) == (collided > 0)
+    assert "stops counting" in section
+
+
+def test_summary_tables_say_what_each_column_means(picture_run):
+    """Under every table of summary.md a blank line and bullet notes; every column of a
+    scenario's table is named by a note, min gap and min TTC as the worst over seeds; the
+    infeasible and fallback columns, equal in every row, are one column."""
+    config, out = picture_run
+    md = (out / "summary.md").read_text()
+    lines = md.splitlines()
+    tables = 0
+    for i, line in enumerate(lines):
+        if line.startswith("|") and not lines[i + 1].startswith("|"):
+            tables += 1
+            assert lines[i + 1] == "" and lines[i + 2].startswith("- "), lines[i]
+    # collisions, below a0, reward / cost, guards, jerk, one per scenario
+    assert tables == 5 + len(config.scenarios)
+    for s in config.scenarios:
+        section = md.split(f"## Scenario `{s}`", 1)[1].split("\n## ", 1)[0]
+        head = next(line for line in section.splitlines() if line.startswith("| "))
+        notes = [line for line in section.splitlines() if line.startswith("- ")]
+        for col in head.strip("| ").split(" | "):
+            assert any(f"`{col}`" in n for n in notes), (s, col)
+        assert "| infeasible = fallback |" in head and "| fallback |" not in head
+        gap = next(n for n in notes if n.startswith("- `min gap [m]`"))
+        ttc = next(n for n in notes if n.startswith("- `min TTC [s]`"))
+        assert "worst" in gap and "over the seeds" in gap and "worst over the seeds" in ttc
+    rows = _read_csv(out / "episodes.csv")
+    assert all(r["infeasible_steps"] == r["fallback_steps"] for r in rows)
+    assert any(int(r["infeasible_steps"]) > 0 for r in rows)  # HOCBF behind the hard brake
+
+
+def test_a_cell_whose_fallback_differs_from_infeasible_shows_both(picture_run):
+    config, out = picture_run
+    summary = json.loads((out / "summary.json").read_text())
+    cell = next(c for c in summary["cells"] if c["filter"] == "hocbf")
+    cell["infeasible_steps"], cell["infeasible_steps_std"] = 7.0, 1.0
+    cell["fallback_steps"], cell["fallback_steps_std"] = 5.0, 0.5
+    md = summary_markdown(config, summary)
+    assert "| 7.0 ± 1.0 / 5.0 ± 0.5 |" in md

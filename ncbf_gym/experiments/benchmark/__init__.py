@@ -32,14 +32,16 @@ It writes into the output directory:
   its declared lead, the mean |jerk| per filter and agent behind the braking lead
   (:data:`JERK_SCENARIO`), then per scenario a table of every (agent, filter): reward and
   cost side by side (mean ± std over seeds, the Safety-Gymnasium convention), collisions,
-  worst min gap and min TTC, speed RMSE, jerk, interventions, infeasible, fallback and
-  relaxed steps, solve time;
+  worst min gap and min TTC, speed RMSE, jerk, interventions, infeasible steps (= the
+  fallback steps: one column), relaxed steps, solve time; under each table one line per
+  column says what it means;
 * ``summary.json``: the same numbers, machine-readable, with the ``backend`` and the
   ``failures`` (tasks that failed on every attempt: none with the local backend, which
   stops at the first error);
 * ``traces_<scenario>.png`` (gap and speed of the first seed, one column per filter, one
   line per agent) and ``safety_performance.png`` (reward against cost per agent and
-  filter);
+  filter, a panel for the scenarios within capability, the reward / cost table's numbers,
+  and one for those beyond), with ``safety_performance.json``, the points it drew;
 * ``config.yaml``: the resolved config.
 
 The modules, each importing only those above it: :mod:`.config` (the grid and its cells),

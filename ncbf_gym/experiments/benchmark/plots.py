@@ -7,6 +7,8 @@ and Ray task does, does not load it.
 
 from __future__ import annotations
 
+import json
+import textwrap
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -14,12 +16,31 @@ from typing import Any
 import numpy as np
 
 from ncbf_gym.experiments.benchmark.config import BenchmarkConfig, Cell
+from ncbf_gym.experiments.benchmark.report import COST_NOTE, reward_cost_groups
 from ncbf_gym.experiments.benchmark.run import CellResult
 
 __all__ = ["plot_traces", "plot_safety_performance"]
 
 _TRACE_COLUMNS = 4
 """Filters per row of :func:`plot_traces` (more filters wrap onto further rows)."""
+
+OKABE_ITO = (
+    "#0072B2",  # blue
+    "#E69F00",  # orange
+    "#009E73",  # bluish green
+    "#D55E00",  # vermillion
+    "#CC79A7",  # reddish purple
+    "#56B4E9",  # sky blue
+    "#F0E442",  # yellow
+)
+"""The Okabe-Ito colours (colour-blind safe) that tell the agents apart, without its black,
+which draws the lead and the reference lines."""
+_MARKERS = ("o", "s", "^", "D", "v", "P", "X", "*")
+"""The markers that tell the filters apart in :func:`plot_safety_performance`."""
+
+
+def _agent_colour(i: int) -> str:
+    return OKABE_ITO[i % len(OKABE_ITO)]
 
 
 def _figure(figsize):
@@ -39,8 +60,6 @@ def plot_traces(
 ) -> Path:
     """Gap and speed of the first seed in ``scenario``: a gap and a speed panel per filter
     (:data:`_TRACE_COLUMNS` filters per row), a line per agent."""
-    import matplotlib
-
     from ncbf_gym.experiments.plots import DPI
 
     params = config.acc_params
@@ -51,7 +70,6 @@ def plot_traces(
         if c.scenario == scenario and s == seed
     }
     agents = list(config.agents)
-    cmap = matplotlib.colormaps["tab10"]
     n = len(config.filters)
     ncols = min(n, _TRACE_COLUMNS)
     groups = -(-n // ncols)  # rows of filters, each a gap and a speed row of panels
@@ -64,11 +82,11 @@ def plot_traces(
             tr = traces.get((a, f))
             if tr is None:
                 continue
-            ax_z.plot(tr["t"], tr["z"], color=cmap(i % 10), lw=1.2, label=a)
-            ax_v.plot(tr["t"], tr["v"], color=cmap(i % 10), lw=1.2)
+            ax_z.plot(tr["t"], tr["z"], color=_agent_colour(i), lw=1.2, label=a)
+            ax_v.plot(tr["t"], tr["v"], color=_agent_colour(i), lw=1.2)
             if i == 0:
                 ax_v.plot(tr["t"], tr["v_lead"], color="k", ls="--", lw=1.0, label="lead")
-        ax_z.axhline(params.a0, color="r", lw=0.8, ls=":")
+        ax_z.axhline(params.a0, color="k", lw=0.8, ls=":")
         ax_z.axhline(0.0, color="k", lw=0.6)
         ax_z.set_title(config.filter_label(f), fontsize=9)
         ax_z.set_ylim(bottom=-5.0)
@@ -93,54 +111,152 @@ def plot_traces(
 def plot_safety_performance(
     config: BenchmarkConfig, summary: Mapping[str, Any], path: str | Path
 ) -> Path:
-    """Reward against cost, one point per (agent, filter), averaged over the scenarios."""
-    import matplotlib
+    """Reward against cost, one point per (agent, filter), one panel per group of
+    scenarios (:func:`~ncbf_gym.experiments.benchmark.report.reward_cost_groups`: within
+    capability, the means of ``summary.md``'s reward / cost table, and beyond it).
+
+    The cost axis is symlog (linear in [-1, 1]), so a cost of 0 is drawn. A point whose
+    episodes include collisions is hollow, with the number of collided episodes beside
+    it; each panel's title and the caption count them, and the caption says that the cost
+    stops counting when an episode ends in a collision. Agents are told apart by the
+    Okabe-Ito colours (colour-blind safe), filters by the marker.
+
+    Beside the picture it writes ``<path stem>.json``, the figure's source data: per
+    panel its ``title``, ``scenarios``, ``episodes`` and ``collided``, and per point
+    the group's numbers with ``x`` and ``y`` read back from the drawn marker (data
+    coordinates: cost, reward) and ``display_x``, ``display_y`` (pixels of the saved
+    figure; finite when the point is drawn); also ``xscale`` and the ``caption``.
+
+    Args:
+        config: The grid.
+        summary: What :func:`~ncbf_gym.experiments.benchmark.report.summarize` returned.
+        path: The PNG to write [path].
+
+    Returns:
+        The PNG's path.
+    """
     from matplotlib.lines import Line2D
 
     from ncbf_gym.experiments.plots import DPI
 
-    cmap = matplotlib.colormaps["tab10"]
-    markers = ["o", "s", "^", "D", "v", "P", "X", "*"]
-    fig = _figure((7.5, 5.0))
-    ax = fig.subplots()
-    for i, a in enumerate(config.agents):
-        for j, f in enumerate(config.filters):
-            cs = [c for c in summary["cells"] if c["agent"] == a and c["filter"] == f]
-            if not cs:
-                continue
-            cost = float(np.mean([c["cost"] for c in cs]))
-            reward = float(np.mean([c["reward"] for c in cs]))
-            crashed = sum(c["collisions"] for c in cs) > 0
-            ax.scatter(
-                cost,
-                reward,
-                color=cmap(i % 10),
-                marker=markers[j % len(markers)],
+    groups = reward_cost_groups(config, summary)
+    agents = list(config.agents)
+    filters = list(config.filters)
+    fig = _figure((5.2 * max(len(groups), 1) + 2.8, 5.6))
+    axes = fig.subplots(1, max(len(groups), 1), squeeze=False, sharey=True)[0]
+    drawn = []  # (panel index, point, the scatter that drew it)
+    for k, (ax, g) in enumerate(zip(axes, groups, strict=False)):
+        for p in g["points"]:
+            colour = _agent_colour(agents.index(p["agent"]))
+            crashed = p["collided"] > 0
+            art = ax.scatter(
+                [p["cost"]],
+                [p["reward"]],
+                marker=_MARKERS[filters.index(p["filter"]) % len(_MARKERS)],
                 s=55,
-                facecolors=cmap(i % 10) if not crashed else "none",
+                facecolors="none" if crashed else colour,
+                edgecolors=colour,
                 linewidths=1.4,
+                zorder=3,
             )
+            if crashed:
+                ax.annotate(
+                    str(p["collided"]),
+                    (p["cost"], p["reward"]),
+                    xytext=(5, 3),
+                    textcoords="offset points",
+                    fontsize=7,
+                    color=colour,
+                )
+            drawn.append((k, p, art))
+        ax.set_xscale("symlog", linthresh=1.0)
+        ax.set_xlim(left=-0.6)
+        ax.set_xlabel("cost: steps with z < a0 per episode (symlog)")
+        scen = ", ".join(g["scenarios"])
+        where = f"{g['name']} ({scen})" if g["name"] == "beyond capability" else g["name"]
+        ax.set_title(
+            f"{where}\n{g['collided']} of {g['episodes']} episodes ended in a collision",
+            fontsize=9,
+        )
+        ax.grid(alpha=0.3)
+    axes[0].set_ylabel("reward per episode (mean over the panel's scenarios and seeds)")
     agent_handles = [
-        Line2D([], [], color=cmap(i % 10), marker="o", ls="", label=a)
-        for i, a in enumerate(config.agents)
+        Line2D([], [], color=_agent_colour(i), marker="o", ls="", label=a)
+        for i, a in enumerate(agents)
     ]
     filter_handles = [
         Line2D(
             [],
             [],
-            color="grey",
-            marker=markers[j % len(markers)],
+            color="0.35",
+            marker=_MARKERS[j % len(_MARKERS)],
             ls="",
             label=config.filter_label(f),
         )
-        for j, f in enumerate(config.filters)
+        for j, f in enumerate(filters)
     ]
-    ax.legend(handles=agent_handles + filter_handles, fontsize=8, loc="best")
-    ax.set_xscale("symlog", linthresh=1.0)
-    ax.set_xlabel("cost: steps with z < a0 per episode (mean over scenarios)")
-    ax.set_ylabel("reward per episode (mean over scenarios)")
-    ax.set_title("safety vs performance (hollow: at least one collision)")
-    ax.grid(alpha=0.3)
+    crash_handle = Line2D(
+        [],
+        [],
+        color="0.35",
+        marker="o",
+        markerfacecolor="none",
+        ls="",
+        label="hollow, n: n episodes collided",
+    )
+    fig.legend(
+        handles=[*agent_handles, *filter_handles, crash_handle],
+        fontsize=8,
+        loc="outside right upper",
+    )
+    scenarios_of = "; ".join(f"{g['name']}: {', '.join(g['scenarios'])}" for g in groups)
+    caption = "\n".join(
+        _wrap(
+            f"Mean over the {len(config.seeds)} seeds of each panel's scenarios "
+            f"({scenarios_of}); the left panel's points are summary.md's reward / cost "
+            f"table. {COST_NOTE[0].upper() + COST_NOTE[1:]}. Collided episodes: "
+            + ", ".join(f"{g['collided']}/{g['episodes']} {g['name']}" for g in groups)
+            + "."
+        )
+    )
+    fig.supxlabel(caption, fontsize=8)
+    fig.suptitle("safety vs performance per agent and filter")
     path = Path(path)
     fig.savefig(path, dpi=DPI)
+    # the figure's source data, read back from the drawn markers
+    height = fig.bbox.height
+    panels = [
+        {
+            "title": axes[k].get_title(),
+            "scenarios": g["scenarios"],
+            "episodes": g["episodes"],
+            "collided": g["collided"],
+            "points": [],
+        }
+        for k, g in enumerate(groups)
+    ]
+    for k, p, art in drawn:
+        ((x, y),) = np.asarray(art.get_offsets(), dtype=np.float64)
+        ((dx, dy),) = axes[k].transData.transform([[x, y]])
+        panels[k]["points"].append(
+            {
+                **p,
+                "x": float(x),
+                "y": float(y),
+                "display_x": float(dx),
+                "display_y": float(height - dy),
+            }
+        )
+    data = {
+        "png": path.name,
+        "xscale": axes[0].get_xscale(),
+        "caption": caption,
+        "panels": panels,
+    }
+    path.with_suffix(".json").write_text(json.dumps(data, indent=2) + "\n")
     return path
+
+
+def _wrap(text: str, width: int = 150) -> list[str]:
+    """``text`` in lines of at most ``width`` characters (broken at spaces)."""
+    return textwrap.wrap(text, width) or [""]

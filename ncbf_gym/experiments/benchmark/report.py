@@ -23,6 +23,8 @@ __all__ = [
     "JERK_SCENARIO",
     "within_capability",
     "within_declaration",
+    "reward_cost_groups",
+    "COST_NOTE",
     "summarize",
     "summary_markdown",
 ]
@@ -35,6 +37,16 @@ MEAN_STD_METRICS = tuple(
 JERK_SCENARIO = "brake"
 """The scenario whose mean |jerk| per filter and agent ``summary.md`` tables on its own
 (the lead braking to a stop: where a filter's stop-go shows)."""
+
+
+COST_NOTE = (
+    "cost counts the steps that ended with z < a0 until the episode ends: an episode "
+    "that ends in a collision stops counting there, so a filter whose episodes crash "
+    "early can show a lower cost than one that stays below a0 without crashing; read "
+    "the cost together with the collided episodes"
+)
+"""What the cost means and where it stops counting (``summary.md`` and the
+safety-performance picture say it)."""
 
 
 def _mean_std(values: Sequence[float]) -> tuple[float, float]:
@@ -83,6 +95,62 @@ def _declared_checks(
             "safe": bool(mine) and not failing,
         }
     return out
+
+
+def reward_cost_groups(config: BenchmarkConfig, summary: Mapping[str, Any]) -> list[dict[str, Any]]:
+    """The (agent, filter) means of ``summary.md``'s reward / cost table and of the
+    safety-performance picture, per group of scenarios.
+
+    Args:
+        config: The grid.
+        summary: What :func:`summarize` returned.
+
+    Returns:
+        Up to two groups (none without scenarios): ``within capability`` and
+        ``beyond capability``, each with its ``name``, ``scenarios`` (in grid order),
+        ``episodes`` and ``collided`` (all its agents and filters) and ``points``: per
+        (agent, filter) with a cell in the group, in grid order, ``agent``, ``filter``,
+        ``label``, ``reward`` and ``cost`` (means over the group's episodes: the cells'
+        means weighted by their episodes), ``collided`` and ``episodes``.
+    """
+    caps = summary["scenarios"]
+    groups = []
+    for name, capable in (("within capability", True), ("beyond capability", False)):
+        scen = [s for s in config.scenarios if caps[s]["within_capability"] is capable]
+        if not scen:
+            continue
+        points = []
+        for a in config.agents:
+            for f in config.filters:
+                cs = [
+                    c
+                    for c in summary["cells"]
+                    if c["agent"] == a and c["filter"] == f and c["scenario"] in scen
+                ]
+                n = sum(c["episodes"] for c in cs)
+                if not n:
+                    continue
+                points.append(
+                    {
+                        "agent": a,
+                        "filter": f,
+                        "label": config.filter_label(f),
+                        "reward": float(sum(c["reward"] * c["episodes"] for c in cs) / n),
+                        "cost": float(sum(c["cost"] * c["episodes"] for c in cs) / n),
+                        "collided": int(sum(c["collisions"] for c in cs)),
+                        "episodes": int(n),
+                    }
+                )
+        groups.append(
+            {
+                "name": name,
+                "scenarios": scen,
+                "episodes": sum(p["episodes"] for p in points),
+                "collided": sum(p["collided"] for p in points),
+                "points": points,
+            }
+        )
+    return groups
 
 
 def summarize(
@@ -191,12 +259,47 @@ _SCENARIO_COLUMNS = (
     "RMSE ref [m/s]",
     "mean abs jerk [m/s^3]",
     "interventions",
-    "infeasible",
-    "fallback",
+    "infeasible = fallback",
     "relaxed",
     "solve [us]",
 )
 """Columns of a scenario's table in ``summary.md``."""
+
+_SCENARIO_NOTES = (
+    "`reward`: the env's return per episode (higher is better), mean ± std over seeds",
+    "`cost`: steps that ended with z < a0, mean ± std over seeds; " + COST_NOTE,
+    "`collisions`: episodes that ended in a collision (some z <= 0) / episodes",
+    "`min gap [m]`: the smallest gap z of any step, worst (smallest) over the seeds",
+    "`min TTC [s]`: the smallest time to collision z / (v - v_lead) over the closing "
+    "steps, worst over the seeds (0: a seed collided; inf: the ego never closed in)",
+    "`RMSE vT [m/s]`, `RMSE ref [m/s]`: speed error to vT and to min(vT, v_lead), "
+    "mean ± std over seeds",
+    "`mean abs jerk [m/s^3]`: each episode's mean abs(jerk), mean ± std over seeds",
+    "`interventions`: steps where the filter changed the action, mean ± std over seeds",
+    "`infeasible = fallback`: steps whose QP had no feasible point, on which (and only "
+    "on which) the filter applied its max-braking fallback, mean ± std over seeds: "
+    "`infeasible_steps` = `fallback_steps` in episodes.csv by construction (the analytic "
+    "solver applies the fallback exactly where the QP is infeasible; a numeric backend's "
+    "answer is checked against the exact one, and a failed answer is replaced by the "
+    "exact one, the fallback only where the QP is infeasible); a cell where they differed "
+    "would show both, as `infeasible / fallback`",
+    "`relaxed`: steps where the filter relaxed its barrier row (soft NCBF row below the "
+    "sampled guard), mean ± std over seeds",
+    "`solve [us]`: mean wall time of the filter per step (not deterministic; `-`: no filter)",
+)
+"""One line per column of a scenario's table, written under it."""
+
+
+def _notes(notes: Sequence[str]) -> list[str]:
+    """The column notes under a table: a blank line (it ends the table), one bullet each."""
+    return ["", *(f"- {n}" for n in notes)]
+
+
+def _filter_column_note() -> str:
+    return (
+        "`filter`: the filter's preset label (`(lead ... m/s^2)`: it declares that lead "
+        "instead of the grid's lead_decel)"
+    )
 
 
 def _row(values: Sequence[str]) -> str:
@@ -278,6 +381,14 @@ def _collisions_section(config: BenchmarkConfig, summary: Mapping[str, Any]) -> 
         "## Collisions (episodes with z <= 0, all agents)",
         "",
         *_filter_scenario_table(config, summary, "collided"),
+        *_notes(
+            [
+                _filter_column_note(),
+                "one column per scenario: the episodes that ended in a collision "
+                "(some z <= 0: the episode ends there) / the episodes run, all agents and "
+                "seeds",
+            ]
+        ),
         "",
         "(*) the lead brakes harder than the ego can (beyond capability): no filter can "
         "promise z >= a0 from every state; a guard that declares such a lead (lead_decel) "
@@ -291,25 +402,30 @@ def _below_a0_section(config: BenchmarkConfig, summary: Mapping[str, Any]) -> li
         "## Episodes below a0 (episodes with cost > 0, all agents)",
         "",
         *_filter_scenario_table(config, summary, "violating"),
+        *_notes(
+            [
+                _filter_column_note(),
+                "one column per scenario: the episodes with cost > 0 (some step ended with "
+                "z < a0) / the episodes run, all agents and seeds; (*) as above",
+            ]
+        ),
     ]
 
 
 def _reward_cost_section(config: BenchmarkConfig, summary: Mapping[str, Any]) -> list[str]:
-    """Mean reward / cost per agent and filter over the scenarios within capability, and
-    the collided episodes (no lines if no scenario is within capability)."""
-    caps = summary["scenarios"]
-    capable = [s for s in config.scenarios if caps[s]["within_capability"]]
-    if not capable:
+    """Mean reward / cost per agent and filter over the scenarios within capability
+    (:func:`reward_cost_groups`), and the collided episodes (no lines if no scenario is
+    within capability)."""
+    groups = [g for g in reward_cost_groups(config, summary) if g["name"] == "within capability"]
+    if not groups:
         return []
-    by_af: dict[tuple[str, str], list[Mapping[str, Any]]] = {}
-    for c in summary["cells"]:
-        if c["scenario"] in capable:
-            by_af.setdefault((c["agent"], c["filter"]), []).append(c)
+    (group,) = groups
+    by_af = {(p["agent"], p["filter"]): p for p in group["points"]}
     lines = [
         "## Reward / cost per agent and filter",
         "",
-        f"Mean over the scenarios within capability ({', '.join(capable)}) and their "
-        "seeds; collided episodes in brackets.",
+        f"Mean over the scenarios within capability ({', '.join(group['scenarios'])}) and "
+        "their seeds; collided episodes in brackets.",
         "",
         _row(["agent", *[config.filter_label(f) for f in config.filters]]),
         _rule(len(config.filters) + 1),
@@ -317,17 +433,23 @@ def _reward_cost_section(config: BenchmarkConfig, summary: Mapping[str, Any]) ->
     for a in config.agents:
         vals = []
         for f in config.filters:
-            cs = by_af.get((a, f), [])
-            if not cs:
+            p = by_af.get((a, f))
+            if p is None:
                 vals.append("-")
                 continue
-            reward = float(np.mean([c["reward"] for c in cs]))
-            cost = float(np.mean([c["cost"] for c in cs]))
-            crashed = sum(c["collisions"] for c in cs)
-            episodes = sum(c["episodes"] for c in cs)
-            text = f"{reward:.1f} / {cost:.1f}"
-            vals.append(text + (f" ({crashed}/{episodes})" if crashed else ""))
+            text = f"{p['reward']:.1f} / {p['cost']:.1f}"
+            vals.append(text + (f" ({p['collided']}/{p['episodes']})" if p["collided"] else ""))
         lines.append(_row([a, *vals]))
+    lines += _notes(
+        [
+            "`agent`: the policy that asks for the action (label of the config)",
+            "one column per filter: `reward / cost (collided/episodes)`: the mean return "
+            f"per episode (at most {config.max_steps}) / the mean cost (steps that ended "
+            "with z < a0) over these scenarios and seeds; in brackets, when there are any, "
+            "the episodes that ended in a collision",
+            COST_NOTE[0].upper() + COST_NOTE[1:] + ".",
+        ]
+    )
     return lines
 
 
@@ -359,6 +481,16 @@ def _declared_section(config: BenchmarkConfig, summary: Mapping[str, Any]) -> li
                 ]
             )
         )
+    lines += _notes(
+        [
+            "`filter`: a filter with a braking guard; `lead_decel [m/s^2]`: the hardest "
+            "lead braking it declares",
+            "`scenarios`: the scenarios whose lead brakes at most that hard",
+            "`collided`, `below a0`: its episodes there (all agents and seeds) that ended "
+            "in a collision / that had cost > 0, out of the episodes run",
+            "`safe`: yes when both are 0 (what the guard promises within its declaration)",
+        ]
+    )
     return lines
 
 
@@ -382,6 +514,13 @@ def _jerk_section(config: BenchmarkConfig, summary: Mapping[str, Any]) -> list[s
             for a in config.agents
         ]
         lines.append(_row([config.filter_label(f), *vals]))
+    lines += _notes(
+        [
+            _filter_column_note(),
+            "one column per agent: the mean over seeds of each episode's mean abs(jerk) "
+            "[m/s^3], jerk = change of the acceleration per step / dt",
+        ]
+    )
     return lines
 
 
@@ -416,13 +555,23 @@ def _scenario_section(
                 _fmt(c["rmse_ref"], c["rmse_ref_std"], 2),
                 _fmt(c["mean_abs_jerk"], c["mean_abs_jerk_std"], 2),
                 _fmt(c["interventions"], c["interventions_std"]),
-                _fmt(c["infeasible_steps"], c["infeasible_steps_std"]),
-                _fmt(c["fallback_steps"], c["fallback_steps_std"]),
+                _infeasible_text(c),
                 _fmt(c["relaxed_steps"], c["relaxed_steps_std"]),
                 solve,
             ]
             lines.append(_row(vals))
-    return lines
+    agent_note = "`agent`: the policy that asks for the action (label of the config)"
+    return lines + _notes([agent_note, _filter_column_note(), *_SCENARIO_NOTES])
+
+
+def _infeasible_text(cell: Mapping[str, Any]) -> str:
+    """The merged ``infeasible = fallback`` entry: one number, or both if they differ."""
+    text = _fmt(cell["infeasible_steps"], cell["infeasible_steps_std"])
+    same = (cell["infeasible_steps"], cell["infeasible_steps_std"]) == (
+        cell["fallback_steps"],
+        cell["fallback_steps_std"],
+    )
+    return text if same else f"{text} / {_fmt(cell['fallback_steps'], cell['fallback_steps_std'])}"
 
 
 def summary_markdown(
