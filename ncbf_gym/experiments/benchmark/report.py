@@ -267,7 +267,7 @@ _SCENARIO_COLUMNS = (
 
 _SCENARIO_NOTES = (
     "`reward`: the env's return per episode (higher is better), mean ± std over seeds",
-    "`cost`: steps that ended with z < a0, mean ± std over seeds; " + COST_NOTE,
+    "`cost`: mean ± std over seeds; " + COST_NOTE,
     "`collisions`: episodes that ended in a collision (some z <= 0) / episodes",
     "`min gap [m]`: the smallest gap z of any step, worst (smallest) over the seeds",
     "`min TTC [s]`: the smallest time to collision z / (v - v_lead) over the closing "
