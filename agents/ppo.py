@@ -34,7 +34,7 @@ from typing import Any
 import numpy as np
 
 from ncbf_gym.agents.base import Agent, observation, observations
-from ncbf_gym.errors import ConfigError, NCBFError
+from ncbf_gym.errors import ConfigError, MissingExtraError
 from ncbf_gym.params import ACCParams
 
 __all__ = [
@@ -58,9 +58,8 @@ def _sb3():
         import stable_baselines3
         import torch
     except ImportError as exc:  # pragma: no cover - depends on the install
-        raise NCBFError(
-            'PPO needs stable-baselines3 and torch: pip install "ncbf-gym[rl]"'
-        ) from exc
+        missing = "torch" if (exc.name or "").startswith("torch") else "stable_baselines3"
+        raise MissingExtraError("PPO", missing) from exc
     return stable_baselines3, torch
 
 
@@ -155,6 +154,12 @@ def _renamed_objects(path: Path) -> dict[str, Any]:
 def load_ppo(model: str | Path):
     """Load a stable-baselines3 PPO model on the CPU (a shipped name or a path).
 
+    **Load only files you trust.** A stable-baselines3 model file is a zip whose
+    ``policy_kwargs`` and other objects are pickled; loading it (here, and through
+    :class:`PPOAgent`, a benchmark config's ``model:`` or ``ncbf-gym benchmark``)
+    deserialises them, which can run arbitrary code. The shipped models
+    (:data:`SHIPPED_MODELS`) are made by ``scripts/train_models.sh``.
+
     Files saved before ``agents/`` was installed as :mod:`ncbf_gym.agents` (the shipped
     models among them) name the feature extractor ``agents.ppo.ScaledObs``; they load with
     :class:`ScaledObs` of this module.
@@ -164,6 +169,7 @@ def load_ppo(model: str | Path):
 
     Raises:
         ConfigError: The model is not found.
+        MissingExtraError: stable-baselines3 or torch is not installed (the ``rl`` extra).
     """
     sb3, _ = _sb3()
     path = model_path(model)
@@ -236,6 +242,7 @@ class PPOAgent(Agent):
     Args:
         model: A shipped model name (:data:`SHIPPED_MODELS`), the path of a saved model, or
             a loaded SB3 model. Loaded files are cached per path, so many agents share one.
+            A file is unpickled when loaded (:func:`load_ppo`): load only files you trust.
         params: Model parameters (unused by the network; for a uniform signature).
         deterministic: Act with the policy's mean action (default) or sample.
 

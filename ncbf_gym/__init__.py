@@ -8,6 +8,7 @@ from ncbf_gym.envs.vector import ACCVectorEnv
 from ncbf_gym.errors import (
     ConfigError,
     InputError,
+    MissingExtraError,
     MissingRecordError,
     NCBFError,
     SolverError,
@@ -37,5 +38,6 @@ __all__ = [
     "SolverError",
     "SolverUnavailableError",
     "MissingRecordError",
+    "MissingExtraError",
     "__version__",
 ]

@@ -14,9 +14,11 @@ Subcommands::
 
 Progress goes to ``logging`` (stderr); the short final summary and the paths written go
 to stdout. Bad arguments and any :class:`~ncbf_gym.errors.NCBFError` end with exit code 2
-and a one-line message, without a traceback. A ``--backend ray`` run in which some tasks
-failed on every attempt writes everything else, lists the failures and ends with exit
-code 1. Ctrl-C during ``conservatism`` ends it with a one-line message and exit code 130.
+and a one-line message, without a traceback; so does a command that needs an optional
+package that is not installed (the message names the extra to install). A ``--backend
+ray`` run in which some tasks failed on every attempt writes everything else, lists the
+failures and ends with exit code 1. Ctrl-C during ``conservatism`` ends it with a one-line
+message and exit code 130.
 """
 
 from __future__ import annotations
@@ -33,7 +35,7 @@ import numpy as np
 import yaml
 
 from ncbf_gym import __version__
-from ncbf_gym.errors import ConfigError, NCBFError
+from ncbf_gym.errors import EXTRAS, ConfigError, MissingExtraError, NCBFError, require_extra
 
 __all__ = ["main", "build_parser"]
 
@@ -308,6 +310,7 @@ def _cmd_train(args: argparse.Namespace) -> int:
     from ncbf_gym.experiments.distributed import check_backend
     from ncbf_gym.experiments.training import load_ppo_config, train
 
+    require_extra(f"{PROG} train", "stable_baselines3", "torch", "tensorboard")
     check_backend(args.backend, args.address)
     config = load_ppo_config(args.config, env_id=args.env_id)
     changes = {}
@@ -464,6 +467,7 @@ def _cmd_record(args: argparse.Namespace) -> int:
 
     from ncbf_gym.experiments.video import check_video_path, record_episode, save_video
 
+    require_extra(f"{PROG} record", "imageio")  # before the episode, as the MP4 plugin
     check_video_path(args.out)  # before the episode: an MP4 without ffmpeg fails at once
     kwargs = dict(args.env_kwargs)
     try:
@@ -636,6 +640,8 @@ def _cmd_bench(args: argparse.Namespace) -> int:
         lines.append(
             f"  {goal['meaning']}: {shown} ({goal['op']} {goal['bound']:g}: {goal['verdict']})"
         )
+    if "skipped" in result["ppo"] and not args.no_ppo:
+        lines.append(f"  PPO not measured: {result['ppo']['skipped']}")
     lines += [f"  wrote {path}" for path in paths.values()]
     _write(lines)
     return 0
@@ -751,6 +757,15 @@ def main(argv: Sequence[str] | None = None) -> int:
         return _COMMANDS[args.command](args)
     except NCBFError as exc:
         sys.stderr.write(f"{PROG} {args.command}: error: {exc}\n")
+        return EXIT_USAGE
+    except ImportError as exc:  # an optional package missing where no check caught it
+        missing = (exc.name or "").split(".")[0]
+        if missing not in EXTRAS:
+            raise
+        sys.stderr.write(
+            f"{PROG} {args.command}: error: {MissingExtraError(f'{PROG} {args.command}', missing)}"
+            "\n"
+        )
         return EXIT_USAGE
 
 

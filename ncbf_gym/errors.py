@@ -7,6 +7,8 @@ expected.
 
 from __future__ import annotations
 
+import importlib.util
+
 __all__ = [
     "NCBFError",
     "ConfigError",
@@ -14,6 +16,9 @@ __all__ = [
     "SolverError",
     "SolverUnavailableError",
     "MissingRecordError",
+    "MissingExtraError",
+    "EXTRAS",
+    "require_extra",
 ]
 
 
@@ -44,3 +49,70 @@ class MissingRecordError(NCBFError, KeyError):
     def __str__(self) -> str:
         # KeyError's own str() would show the message as a quoted repr.
         return str(self.args[0]) if self.args else ""
+
+
+EXTRAS = {
+    "highway_env": "highway",
+    "pygame": "highway",
+    "imageio": "highway",
+    "stable_baselines3": "rl",
+    "torch": "rl",
+    "tensorboard": "rl",
+    "ray": "ray",
+    "clarabel": "solvers",
+    "osqp": "solvers",
+}
+"""The optional packages by their top-level module, each with the extra of
+``pyproject.toml`` that installs it (``pip install "ncbf-gym[EXTRA]"``)."""
+
+
+class MissingExtraError(NCBFError, ImportError):
+    """An optional package is not installed. The message names the feature that needs it,
+    the missing package and the extra that installs it.
+
+    Args:
+        feature: What needs the package, e.g. ``"ncbf-gym record"``.
+        module: The top-level module that is missing, a key of :data:`EXTRAS`.
+        hint: Optional text appended in parentheses, e.g. an alternative.
+    """
+
+    def __init__(self, feature: str, module: str, hint: str | None = None) -> None:
+        extra = EXTRAS[module]
+        message = (
+            f"{feature} needs {module.replace('_', '-')}, which is not installed: "
+            f'pip install "ncbf-gym[{extra}]"'
+        )
+        if hint:
+            message += f" ({hint})"
+        super().__init__(message, name=module)
+        self.feature = feature
+        self.module = module
+        self.extra = extra
+
+    def __str__(self) -> str:
+        return str(self.args[0])
+
+
+def _installed(module: str) -> bool:
+    try:
+        return importlib.util.find_spec(module) is not None
+    except (ImportError, ValueError):  # a broken or half-imported package
+        return False
+
+
+def require_extra(feature: str, *modules: str, hint: str | None = None) -> None:
+    """Check that the optional ``modules`` are installed, before any work starts.
+
+    Args:
+        feature: What needs them, named in the message (e.g. ``"ncbf-gym train"``).
+        *modules: Top-level module names, keys of :data:`EXTRAS`.
+        hint: Optional text appended to the message in parentheses.
+
+    Raises:
+        MissingExtraError: The first of ``modules`` that is not installed.
+    """
+    for module in modules:
+        if module not in EXTRAS:
+            raise ConfigError(f"unknown optional module {module!r}; known: {sorted(EXTRAS)}")
+        if not _installed(module):
+            raise MissingExtraError(feature, module, hint)

@@ -3,7 +3,10 @@
 import re
 from pathlib import Path
 
+import numpy as np
 import pytest
+
+import ncbf_gym
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -32,5 +35,16 @@ def test_readme_example_runs():
     code = re.search(r"```python\n(.*?)```", section, re.S).group(1)
     namespace: dict = {}
     exec(compile(code, "README.md", "exec"), namespace)
-    res = namespace["res"]
-    assert res.intervened.all() and (namespace["z"] > 0).all()
+    res, p = namespace["res"], namespace["p"]
+    # Two normal projections, one per bound, not the max-brake fallback of a state
+    # outside the safe set.
+    assert res.feasible.all() and not res.fallback.any() and not res.relaxed.any()
+    assert res.intervened.all() and list(res.active) == ["barrier", "guard"]
+    assert (res.u > 0).all() and (res.u < p.u_max - 100.0).all()
+    # The closed form against a numeric QP solver on the same states.
+    reference = ncbf_gym.SafetyFilter(
+        barrier="ncbf", guard="sampled", lead_decel=3.924, solver="daqp"
+    ).certify(np.array([15.0, 20.0]), np.array([20.0, 40.0]), 13.89, u_ref=np.full(2, p.u_max))
+    np.testing.assert_allclose(res.u, reference.u, rtol=0, atol=1e-6)
+    np.testing.assert_allclose(res.u, [4102.7, 5138.5], rtol=0, atol=0.05)  # the README's
+    assert (namespace["z"] >= p.a0).all()

@@ -26,6 +26,8 @@ import numpy as np
 from gymnasium import spaces
 from gymnasium.error import ResetNeeded
 
+from ncbf_gym.errors import ConfigError, InputError, MissingExtraError
+
 try:
     from highway_env import utils as hw_utils
     from highway_env.envs.common import observation as hw_observation
@@ -38,16 +40,13 @@ try:
     from highway_env.vehicle.graphics import VehicleGraphics
     from highway_env.vehicle.kinematics import Vehicle
 except ImportError as exc:  # pragma: no cover - depends on the installed extras
-    raise ImportError(
-        "ncbf_gym.envs.highway needs highway-env: install the extra with "
-        "`pip install 'ncbf-gym[highway]'`"
-    ) from exc
+    _MISSING = "pygame" if (exc.name or "").startswith("pygame") else "highway_env"
+    raise MissingExtraError("an ACCHighway environment", _MISSING) from exc
 
 from ncbf_gym import dynamics
 from ncbf_gym.actions import ForceMap, scalar_action
 from ncbf_gym.envs.acc import ACCInterface
 from ncbf_gym.envs.task import ACCTask
-from ncbf_gym.errors import ConfigError, InputError
 from ncbf_gym.lead import LEAD_PROFILES, LeadProfile, make_lead
 from ncbf_gym.params import ACCParams
 

@@ -44,12 +44,11 @@ import numpy as np
 from ncbf_gym.actions import scalar_action
 from ncbf_gym.envs.acc import ACCEnv
 from ncbf_gym.envs.vector import ACCVectorEnv
-from ncbf_gym.errors import ConfigError
+from ncbf_gym.errors import EXTRAS, ConfigError, MissingExtraError
 from ncbf_gym.filter import SafetyFilter
-from ncbf_gym.filter.backends import backend_names, timed_solve
+from ncbf_gym.filter.backends import backend_names, make_backend, timed_solve
 from ncbf_gym.params import ACCParams
 from ncbf_gym.registration import ACC_ID, ACC_NCBF_ID
-from ncbf_gym.sb3 import SB3VecEnv
 from ncbf_gym.wrappers import SafetyFilterWrapper, VectorSafetyFilterWrapper
 
 __all__ = ["BenchConfig", "run_bench", "write_bench", "paired_ratio", "GOALS"]
@@ -378,10 +377,12 @@ def bench_ppo(cfg: BenchConfig) -> dict[str, Any]:
     try:
         import torch
         from stable_baselines3 import PPO
+
+        from ncbf_gym.sb3 import SB3VecEnv  # imports stable-baselines3 at its top
     except ImportError as exc:
-        return {
-            "skipped": f"stable-baselines3 is not installed ({exc}); pip install 'ncbf-gym[rl]'"
-        }
+        missing = (exc.name or "").split(".")[0]
+        missing = missing if missing in EXTRAS else "stable_baselines3"
+        return {"skipped": str(MissingExtraError("the PPO measurement", missing))}
 
     torch.set_num_threads(1)
     rollout = min(2048, cfg.ppo_timesteps)  # transitions per PPO iteration (SB3's default)
@@ -533,6 +534,8 @@ def run_bench(cfg: BenchConfig | None = None, backends: list[str] | None = None)
     names = backend_names()
     if backends is not None:
         unknown = sorted(set(backends) - set(names))
+        for name in unknown:  # a qpsolvers solver that is not installed says what to install
+            make_backend(name)
         if unknown:
             raise ConfigError(f"unknown backend(s) {unknown}; installed ones are {names}")
         names = ["analytic", *(b for b in backends if b != "analytic")]

@@ -19,7 +19,7 @@ import warnings
 import numpy as np
 
 from ncbf_gym.core import qp as kernel
-from ncbf_gym.errors import ConfigError, SolverUnavailableError
+from ncbf_gym.errors import EXTRAS, ConfigError, SolverUnavailableError
 
 __all__ = [
     "Problem",
@@ -287,10 +287,11 @@ class QpsolversBackend(QPBackend):
                 f"qpsolvers name: {known}"
             )
         if solver not in qpsolvers.available_solvers:
+            extra = f' or pip install "ncbf-gym[{EXTRAS[solver]}]"' if solver in EXTRAS else ""
             raise SolverUnavailableError(
                 f"solver {solver!r} is not installed (installed qpsolvers backends: "
                 f"{sorted(qpsolvers.available_solvers)}); install it with: "
-                f"pip install 'qpsolvers[{solver}]'"
+                f"pip install 'qpsolvers[{solver}]'{extra}"
             )
         self.name = solver
         self.options = options

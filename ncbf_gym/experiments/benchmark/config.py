@@ -16,14 +16,13 @@ deceleration ``lead_decel`` [m/s^2]: its own option, else the config's top-level
 from __future__ import annotations
 
 import dataclasses
-import importlib.util
 import json
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
 from ncbf_gym.agents import AGENTS, agent_options, make_agent
-from ncbf_gym.errors import ConfigError
+from ncbf_gym.errors import ConfigError, require_extra
 from ncbf_gym.experiments.config import (
     check_choice,
     check_float,
@@ -235,11 +234,12 @@ def _agent_spec(label: str, value: Any, params: ACCParams) -> AgentSpec:
         # Lazy: ncbf_gym.agents.ppo imports torch and stable-baselines3 when they are there.
         from ncbf_gym.agents.ppo import SHIPPED_MODELS
 
-        if importlib.util.find_spec("stable_baselines3") is None:
-            raise ConfigError(
-                f"agent {label!r} is a PPO policy, which needs stable-baselines3 and torch: "
-                'pip install "ncbf-gym[rl]" (or leave the PPO agents out of the config)'
-            )
+        require_extra(
+            f"agent {label!r} (a PPO policy)",
+            "stable_baselines3",
+            "torch",
+            hint="or leave the PPO agents out of the config",
+        )
 
         model = check_str(f"{where}.model", options.get("model", "ppo_ncbf"))
         if model not in SHIPPED_MODELS and not Path(model).is_file():
