@@ -276,7 +276,7 @@ def _cmd_feasibility(args: argparse.Namespace) -> int:
     }
     paths["config"].write_text(yaml.safe_dump(config, sort_keys=False))
     for name, path in paths.items():
-        logger.info("wrote %s: %s", name, path)
+        logger.debug("wrote %s: %s", name, path)
     t2 = summary["theorem2_vs_exact_input"]
     pos, neg = t2["theta_positive"], t2["theta_negative"]
     hard, new = summary["hard_part_sampled_guard"], summary["default_filter"]
@@ -370,12 +370,35 @@ def _train_seeds(args: argparse.Namespace, config, out: Path) -> int:
     return EXIT_FAILED_TASKS if result.failures else 0
 
 
+def _quick_grid(full, args: argparse.Namespace):
+    """The config's ``--quick`` grid; a name given with ``--agents``, ``--filters`` or
+    ``--scenarios`` that the full grid has but the quick one leaves out is refused with
+    the quick grid's names and how to run it."""
+    quick = full.quick_grid()
+    for flag, names in (
+        ("agents", args.agents),
+        ("filters", args.filters),
+        ("scenarios", args.scenarios),
+    ):
+        have, everything = list(getattr(quick, flag)), list(getattr(full, flag))
+        left_out = [n for n in names or () if n not in have and n in everything]
+        if left_out:
+            raise ConfigError(
+                f"--{flag} {' '.join(left_out)} is not in the --quick grid, whose {flag} are "
+                f"{have}; run it without --quick (e.g. {PROG} benchmark --{flag} "
+                f"{' '.join(left_out)} --seeds 2) or add it to quick.{flag} of a config"
+            )
+    return quick
+
+
 def _cmd_benchmark(args: argparse.Namespace) -> int:
     from ncbf_gym.experiments.benchmark import load_benchmark_config, run_benchmark
     from ncbf_gym.experiments.distributed import check_backend
 
     check_backend(args.backend, args.address)
-    config = load_benchmark_config(args.config, quick=args.quick)
+    config = load_benchmark_config(args.config)
+    if args.quick:
+        config = _quick_grid(config, args)
     config = config.select(
         agents=args.agents, filters=args.filters, scenarios=args.scenarios, seeds=args.seeds
     )

@@ -80,13 +80,17 @@ def top_speed(params: ACCParams) -> float:
     )
 
 
-def check_v0(v0: object, v_top: float, err: type[Exception]) -> float:
+def check_v0(v0: object, v_top: float, err: type[Exception], vmax: float | None = None) -> float:
     """An initial ego speed, checked.
 
     Args:
         v0: The speed [m/s].
-        v_top: The largest valid speed [m/s] (the observation's speed bound).
+        v_top: The largest valid speed [m/s] (the observation's speed bound,
+            ``max(top_speed(params), vmax)``).
         err: The exception class to raise.
+        vmax: The parameters' speed limit [m/s], if known: the message then says what
+            ``v_top`` is and that ``vmax`` bounds the lead and the filters' speed row,
+            not the ego in the env.
 
     Returns:
         ``v0`` as a float in ``[0, v_top]`` [m/s].
@@ -94,13 +98,20 @@ def check_v0(v0: object, v_top: float, err: type[Exception]) -> float:
     Raises:
         err: ``v0`` is not a real number in ``[0, v_top]`` (the message names it).
     """
+    expected = f"expected a speed in [0, {v_top:.4g}] m/s"
+    if vmax is not None and v_top > vmax:
+        expected += (
+            f"; {v_top:.4g} m/s is the ego's top speed under full traction (Fr(v) = ca M g) "
+            f"and the bound of the observed speed; vmax = {vmax:g} m/s bounds the lead's speed "
+            "and the safety filters' speed row, not the ego's speed in the env"
+        )
+    elif vmax is not None:
+        expected += " (vmax, the bound of the observed speed, above the ego's top speed)"
     if isinstance(v0, bool) or not isinstance(v0, (int, float, np.floating, np.integer)):
-        raise err(f"v0={v0!r} is invalid: expected a speed in [0, {v_top:.4g}] m/s")
+        raise err(f"v0={v0!r} is invalid: {expected}")
     x = float(v0)
     if not 0.0 <= x <= v_top:
-        raise err(
-            f"v0={v0!r} is invalid: expected a speed in [0, {v_top:.4g}] m/s (the ego's top speed)"
-        )
+        raise err(f"v0={v0!r} is invalid: {expected}")
     return x
 
 
@@ -306,7 +317,7 @@ class ACCTask:
     # ------------------------------------------------------------------ initial state
     def check_v0(self, v0: object, err: type[Exception]) -> float:
         """``v0`` [m/s] as a float in ``[0, v_top]``, else ``err`` (:func:`check_v0`)."""
-        return check_v0(v0, self.v_top, err)
+        return check_v0(v0, self.v_top, err, self.params.vmax)
 
     def check_z0(self, z0: object, err: type[Exception]) -> float:
         """``z0`` [m] as a float in ``(0, gap_range]``, else ``err`` (:func:`check_z0`)."""

@@ -44,7 +44,7 @@ import numpy as np
 from ncbf_gym.actions import scalar_action
 from ncbf_gym.envs.acc import ACCEnv
 from ncbf_gym.envs.vector import ACCVectorEnv
-from ncbf_gym.errors import EXTRAS, ConfigError, MissingExtraError
+from ncbf_gym.errors import EXTRAS, ConfigError, MissingExtraError, SolverUnavailableError
 from ncbf_gym.filter import SafetyFilter
 from ncbf_gym.filter.backends import backend_names, make_backend, timed_solve
 from ncbf_gym.params import ACCParams
@@ -535,7 +535,12 @@ def run_bench(cfg: BenchConfig | None = None, backends: list[str] | None = None)
     if backends is not None:
         unknown = sorted(set(backends) - set(names))
         for name in unknown:  # a qpsolvers solver that is not installed says what to install
-            make_backend(name)
+            try:
+                make_backend(name)
+            except SolverUnavailableError:
+                raise
+            except ConfigError:  # not a solver name at all: the message below
+                pass
         if unknown:
             raise ConfigError(f"unknown backend(s) {unknown}; installed ones are {names}")
         names = ["analytic", *(b for b in backends if b != "analytic")]

@@ -325,7 +325,7 @@ def write_results(
     if figures:
         paths.update(plots.reproduce_figures(experiment, out))
     for name, path in paths.items():
-        logger.info("wrote %s: %s", name, path)
+        logger.debug("wrote %s: %s", name, path)
     return paths
 
 
@@ -402,5 +402,5 @@ def reproduce(
     check = filter_check(experiment.params)
     paths["filter_check"] = Path(out) / "filter_check.json"
     paths["filter_check"].write_text(json.dumps(check, indent=2) + "\n")
-    logger.info("wrote filter_check: %s", paths["filter_check"])
+    logger.debug("wrote filter_check: %s", paths["filter_check"])
     return experiment, paths

@@ -554,7 +554,7 @@ def train(config: PPOConfig, out: str | Path, *, progress: bool | None = None) -
     }
     paths["summary"].write_text(json.dumps(summary, indent=2) + "\n")
     for name, path in paths.items():
-        logger.info("wrote %s: %s", name, path)
+        logger.debug("wrote %s: %s", name, path)
     return TrainResult(config=config, summary=summary, paths=paths)
 
 

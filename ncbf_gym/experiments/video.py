@@ -168,7 +168,7 @@ def save_video(
         iio.imwrite(path, np.stack(frames), plugin="pyav", codec="libx264", fps=out_fps)
     else:
         iio.imwrite(path, np.stack(frames), plugin=plugin, fps=out_fps, macro_block_size=1)
-    logger.info("wrote %d frames at %.3g fps to %s", len(frames), out_fps, path)
+    logger.debug("wrote %d frames at %.3g fps to %s", len(frames), out_fps, path)
     return path
 
 

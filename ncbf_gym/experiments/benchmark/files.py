@@ -100,5 +100,5 @@ def write_report(
             config, summary, out / "safety_performance.png"
         )
     for name, path in paths.items():
-        logger.info("wrote %s: %s", name, path)
+        logger.debug("wrote %s: %s", name, path)
     return rows, summary, paths
