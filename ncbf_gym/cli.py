@@ -36,6 +36,7 @@ import yaml
 
 from ncbf_gym import __version__
 from ncbf_gym.errors import EXTRAS, ConfigError, MissingExtraError, NCBFError, require_extra
+from ncbf_gym.filter.presets import FILTER_DESCRIPTIONS
 
 __all__ = ["main", "build_parser"]
 
@@ -138,9 +139,10 @@ def _add_train_benchmark(sub) -> None:
         "--filter",
         default=None,
         metavar="NAME",
-        help="filter preset: none, ncbf_paper, ncbf (NCBF soft + sampled guard), ncbf_braking "
-        "(NCBF + the former braking guard), guard (sampled guard alone), hocbf, headway "
-        "(default: the config's)",
+        help="filter preset (the names of SafetyFilterWrapper(preset=...), the benchmark's "
+        "filters and the pre-filtered ids): "
+        + "; ".join(f"{name}: {what}" for name, what in FILTER_DESCRIPTIONS.items())
+        + " (default: the config's)",
     )
     train.add_argument(
         "--timesteps", type=_positive_int, default=None, help="training steps (default: config's)"

@@ -1,18 +1,30 @@
 """The registered Gymnasium ids of ncbf-gym; ``import ncbf_gym`` calls :func:`register_envs`.
 
-================================ ============================================================
-id                               environment
-================================ ============================================================
-``ncbf_gym/ACC-v0``              :class:`~ncbf_gym.envs.acc.ACCEnv`, unfiltered
-``ncbf_gym/ACC-NCBF-v0``         ``ACCEnv`` in a :class:`~ncbf_gym.wrappers.SafetyFilterWrapper`
-                                 with the NCBF and the braking guard (the wrapper's defaults)
-``ncbf_gym/ACC-HOCBF-v0``        the same with ``barrier="hocbf"`` (and the braking guard;
-                                 ``guard=None`` gives the HOCBF of Xiao & Belta alone)
-``ncbf_gym/ACCHighway-v0``       :class:`~ncbf_gym.envs.highway.ACCHighwayEnv`: the same problem
-                                 in highway-env (needs the ``highway`` extra), unfiltered
-``ncbf_gym/ACCHighway-NCBF-v0``  ``ACCHighwayEnv`` with the NCBF and the braking guard, as
-                                 ``ACC-NCBF-v0``
-================================ ============================================================
+=================================== =========================================================
+id                                  environment
+=================================== =========================================================
+``ncbf_gym/ACC-v0``                 :class:`~ncbf_gym.envs.acc.ACCEnv`, unfiltered (preset
+                                    ``none``)
+``ncbf_gym/ACC-NCBF-v0``            ``ACCEnv`` in a :class:`~ncbf_gym.wrappers.SafetyFilterWrapper`
+                                    with the preset ``ncbf``: NCBF, soft below the
+                                    sampled-data guard (the wrapper's default)
+``ncbf_gym/ACC-NCBFPaper-v0``       the same with the preset ``ncbf_paper``: the paper's
+                                    NCBF, no guard
+``ncbf_gym/ACC-NCBFBraking-v0``     preset ``ncbf_braking``: NCBF + the continuous-time
+                                    braking guard
+``ncbf_gym/ACC-Guard-v0``           preset ``guard``: the sampled-data guard alone
+``ncbf_gym/ACC-HOCBF-v0``           preset ``hocbf``: the HOCBF of Xiao & Belta, no guard
+``ncbf_gym/ACC-Headway-v0``         preset ``headway``: the time-headway CBF, no guard
+``ncbf_gym/ACCHighway-v0``          :class:`~ncbf_gym.envs.highway.ACCHighwayEnv`: the same
+                                    problem in highway-env (needs the ``highway`` extra),
+                                    unfiltered
+``ncbf_gym/ACCHighway-NCBF-v0``     ``ACCHighwayEnv`` with the preset ``ncbf``, as
+                                    ``ACC-NCBF-v0``
+=================================== =========================================================
+
+Each pre-filtered id is one preset (:data:`PRESET_IDS`; the presets are in
+:mod:`ncbf_gym.filter.presets`) and means what ``--filter`` and the benchmark's
+``filters`` mean by that name.
 
 The ``ACCHighway`` ids import highway-env only when ``gym.make`` builds them; their
 ``gym.make`` keyword arguments are ``ACCHighwayEnv`` config keys (``v0``, ``z0``,
@@ -22,9 +34,12 @@ The ``ACCHighway`` ids import highway-env only when ``gym.make`` builds them; th
 All have ``max_episode_steps = 300`` (the paper's 30 s at dt = 0.1 s). ``gym.make``
 keyword arguments go to ``ACCEnv`` (``v0``, ``z0``, ``lead``, ``params``, ``render_mode``)
 and, for the pre-filtered ids, also to the wrapper (``barrier``, ``guard``, ``clf``,
-``solver``, ``log_path``, ``time_solver`` and the filter's gains)::
+``solver``, ``log_path``, ``time_solver`` and the filter's gains); an explicit ``barrier``
+or ``guard`` wins over the id's preset, as any ``gym.make`` keyword wins over the
+registered ones (but then the id no longer names the filter: prefer the id of the
+preset)::
 
-    gym.make("ncbf_gym/ACC-NCBF-v0", lead="stop_and_go", guard=None)
+    gym.make("ncbf_gym/ACC-NCBF-v0", lead="stop_and_go", lead_decel=9.81)
 
 The ``unwrapped`` of a pre-filtered id is a :class:`~ncbf_gym.wrappers.FilteredEnv`, the
 filter and ``ACCEnv`` as one env, so that ``check_env(env.unwrapped)`` checks the filtered
@@ -51,11 +66,16 @@ from ncbf_gym.wrappers import (
 __all__ = [
     "ACC_ID",
     "ACC_NCBF_ID",
+    "ACC_NCBF_PAPER_ID",
+    "ACC_NCBF_BRAKING_ID",
+    "ACC_GUARD_ID",
     "ACC_HOCBF_ID",
+    "ACC_HEADWAY_ID",
     "ACC_HIGHWAY_ID",
     "ACC_HIGHWAY_NCBF_ID",
     "ENV_IDS",
     "MAX_EPISODE_STEPS",
+    "PRESET_IDS",
     "VECTOR_ENTRY_POINTS",
     "make_filtered_acc",
     "make_filtered_acc_highway",
@@ -64,38 +84,57 @@ __all__ = [
 
 ACC_ID = "ncbf_gym/ACC-v0"
 ACC_NCBF_ID = "ncbf_gym/ACC-NCBF-v0"
+ACC_NCBF_PAPER_ID = "ncbf_gym/ACC-NCBFPaper-v0"
+ACC_NCBF_BRAKING_ID = "ncbf_gym/ACC-NCBFBraking-v0"
+ACC_GUARD_ID = "ncbf_gym/ACC-Guard-v0"
 ACC_HOCBF_ID = "ncbf_gym/ACC-HOCBF-v0"
+ACC_HEADWAY_ID = "ncbf_gym/ACC-Headway-v0"
 ACC_HIGHWAY_ID = "ncbf_gym/ACCHighway-v0"
 ACC_HIGHWAY_NCBF_ID = "ncbf_gym/ACCHighway-NCBF-v0"
 MAX_EPISODE_STEPS = 300
 """Episode length of the registered ids: the paper's 30 s at dt = 0.1 s [steps]."""
+
+PRESET_IDS: dict[str, str] = {
+    "none": ACC_ID,
+    "ncbf": ACC_NCBF_ID,
+    "ncbf_paper": ACC_NCBF_PAPER_ID,
+    "ncbf_braking": ACC_NCBF_BRAKING_ID,
+    "guard": ACC_GUARD_ID,
+    "hocbf": ACC_HOCBF_ID,
+    "headway": ACC_HEADWAY_ID,
+}
+"""The ``ACCEnv`` id of every filter preset (:data:`ncbf_gym.filter.presets.FILTERS`):
+``none`` is the unfiltered ``ACC-v0``, every other preset has its pre-filtered id."""
 
 # Vector entry points, by id: gym.make_vec(id, num_envs=N, vectorization_mode=
 # "vector_entry_point") builds the batched ACCVectorEnv (and for the pre-filtered ids the
 # VectorSafetyFilterWrapper around it).
 VECTOR_ENTRY_POINTS: dict[str, str | None] = {
     ACC_ID: "ncbf_gym.envs.vector:ACCVectorEnv",
-    ACC_NCBF_ID: "ncbf_gym.registration:make_filtered_acc_vector",
-    ACC_HOCBF_ID: "ncbf_gym.registration:make_filtered_acc_vector",
+    **{
+        env_id: "ncbf_gym.registration:make_filtered_acc_vector"
+        for env_id in PRESET_IDS.values()
+        if env_id != ACC_ID
+    },
     ACC_HIGHWAY_ID: None,  # highway-env steps one simulation per env: default vectorisation
     ACC_HIGHWAY_NCBF_ID: None,
 }
 
 _SPECS: dict[str, dict[str, Any]] = {
     ACC_ID: {"entry_point": "ncbf_gym.envs.acc:ACCEnv", "kwargs": {}},
-    ACC_NCBF_ID: {
-        "entry_point": "ncbf_gym.registration:make_filtered_acc",
-        "kwargs": {"barrier": "ncbf", "guard": "sampled"},
-    },
-    ACC_HOCBF_ID: {
-        "entry_point": "ncbf_gym.registration:make_filtered_acc",
-        "kwargs": {"barrier": "hocbf", "guard": "sampled"},
+    **{
+        env_id: {
+            "entry_point": "ncbf_gym.registration:make_filtered_acc",
+            "kwargs": {"preset": name},
+        }
+        for name, env_id in PRESET_IDS.items()
+        if env_id != ACC_ID
     },
     # highway-env is imported lazily: the entry points are strings, resolved by gym.make.
     ACC_HIGHWAY_ID: {"entry_point": "ncbf_gym.envs.highway:ACCHighwayEnv", "kwargs": {}},
     ACC_HIGHWAY_NCBF_ID: {
         "entry_point": "ncbf_gym.registration:make_filtered_acc_highway",
-        "kwargs": {"barrier": "ncbf", "guard": "sampled"},
+        "kwargs": {"preset": "ncbf"},
     },
 }
 
@@ -134,7 +173,7 @@ def make_filtered_acc(**kwargs: Any) -> gym.Env:
 
     Args:
         **kwargs: The keys of :data:`ACC_ENV_KWARGS` go to :class:`~ncbf_gym.envs.acc.ACCEnv`,
-            the rest (``barrier``, ``guard``, ``clf``, ``solver``, ``log_path``,
+            the rest (``preset``, ``barrier``, ``guard``, ``clf``, ``solver``, ``log_path``,
             ``time_solver`` and the filter's gains) to
             :class:`~ncbf_gym.wrappers.SafetyFilterWrapper`, which names any unknown one.
     """
@@ -166,7 +205,7 @@ def make_filtered_acc_highway(**kwargs: Any) -> gym.Env:
     :class:`~ncbf_gym.envs.highway.ACCHighwayEnv` (highway-env imported here, lazily).
 
     ``FilteredEnv(SafetyFilterWrapper(ACCHighwayEnv(...), ...))``, as the pre-filtered ACC
-    ids; the wrapper's defaults are the NCBF and the braking guard.
+    ids; registered with the preset ``ncbf`` (NCBF soft + sampled guard).
 
     Args:
         **kwargs: The wrapper's options (:data:`ncbf_gym.wrappers.WRAPPER_OPTIONS`:

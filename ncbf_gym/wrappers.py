@@ -54,6 +54,7 @@ from ncbf_gym.actions import ForceMap, batch_actions, scalar_action
 from ncbf_gym.errors import ConfigError, InputError
 from ncbf_gym.filter import INTERVENTION_TOL, SafetyFilter, record
 from ncbf_gym.filter.backends import QPBackend
+from ncbf_gym.filter.presets import FILTERS, UNSET, check_preset, preset_arguments
 from ncbf_gym.filter.record import EPISODE_KEYS, STEP_KEYS, EpisodeTotals, VectorTotals
 from ncbf_gym.params import ACCParams
 
@@ -61,6 +62,7 @@ __all__ = [
     "SafetyFilterWrapper",
     "VectorSafetyFilterWrapper",
     "FilteredEnv",
+    "wrap_filter",
     "STEP_KEYS",
     "EPISODE_KEYS",
 ]
@@ -74,7 +76,16 @@ _FILTER_OPTIONS = (
     "barrier_options",
     "on_failure",
 )
-WRAPPER_OPTIONS = ("barrier", "guard", "clf", "solver", "log_path", "time_solver", *_FILTER_OPTIONS)
+WRAPPER_OPTIONS = (
+    "preset",
+    "barrier",
+    "guard",
+    "clf",
+    "solver",
+    "log_path",
+    "time_solver",
+    *_FILTER_OPTIONS,
+)
 """Every keyword argument of :class:`SafetyFilterWrapper` after ``env``."""
 
 
@@ -138,9 +149,11 @@ class SafetyFilterWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
 
     Args:
         env: The environment (its ``unwrapped`` must expose ``acc_state`` and ``params``).
-        barrier: ``"ncbf"`` (the paper), ``"hocbf"``, ``"headway"`` or ``"none"``.
-        guard: ``"sampled"`` (default: the sampled-data guard for the declared lead),
-            ``"braking"`` (the continuous-time guard) or ``None`` (the paper's NCBF alone).
+        barrier: ``"ncbf"`` (the paper), ``"hocbf"``, ``"headway"`` or ``"none"``; replaces
+            the preset's (default: the preset's).
+        guard: ``"sampled"`` (the sampled-data guard for the declared lead), ``"braking"``
+            (the continuous-time guard) or ``None`` (no guard); replaces the preset's
+            (default: the preset's).
         clf: Add the relaxed CLF row (off by default: a safe action passes untouched).
         solver: ``"analytic"`` (exact, default), ``"proxsuite"``, a qpsolvers name or a
             :class:`~ncbf_gym.filter.backends.QPBackend` instance (recorded in the env spec by
@@ -151,6 +164,8 @@ class SafetyFilterWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
             off by default so that ``info`` is a deterministic function of the seed and the
             actions
             (``gymnasium.utils.env_checker.check_env`` compares step infos exactly).
+        preset: A filter preset (:data:`ncbf_gym.filter.presets.FILTERS`, not ``none``):
+            its ``barrier`` and ``guard``; default ``"ncbf"`` (NCBF soft + sampled guard).
         **filter_options: Passed to :class:`~ncbf_gym.filter.SafetyFilter`:
             ``hocbf_gains``, ``headway_time``, ``headway_gain``, ``guard_gain``,
             ``lead_decel`` (the lead's declared worst-case deceleration [m/s^2], default
@@ -166,18 +181,22 @@ class SafetyFilterWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
     def __init__(
         self,
         env: gym.Env,
-        barrier: str = "ncbf",
-        guard: str | None = "sampled",
+        barrier: str | None = None,
+        guard: str | None = UNSET,
         clf: bool = False,
         solver: str | QPBackend = "analytic",
         *,
         log_path: str | os.PathLike | None = None,
         time_solver: bool = False,
+        preset: str | None = None,
         **filter_options: Any,
     ) -> None:
         log_path = None if log_path is None else os.fspath(log_path)
+        chosen = preset_arguments(preset, barrier, guard)
+        barrier, guard = chosen["barrier"], chosen["guard"]
         gym.utils.RecordConstructorArgs.__init__(
             self,
+            preset=preset,
             barrier=barrier,
             guard=guard,
             clf=clf,
@@ -206,6 +225,7 @@ class SafetyFilterWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         params, lo, hi = _fit("SafetyFilterWrapper", unwrapped, env.action_space)
         _check_options("SafetyFilterWrapper", filter_options, WRAPPER_OPTIONS)
         self.params = params
+        self.preset = preset
         self._config = {
             "barrier": barrier,
             "guard": guard,
@@ -454,7 +474,7 @@ class VectorSafetyFilterWrapper(gym.vector.VectorWrapper):
 
     Args:
         env: The vector environment.
-        barrier, guard, clf, solver, time_solver, **filter_options: As for
+        barrier, guard, clf, solver, time_solver, preset, **filter_options: As for
             :class:`SafetyFilterWrapper` (``solver="analytic"`` is batched; a numeric
             backend solves the states one by one).
 
@@ -465,14 +485,17 @@ class VectorSafetyFilterWrapper(gym.vector.VectorWrapper):
     def __init__(
         self,
         env: gym.vector.VectorEnv,
-        barrier: str = "ncbf",
-        guard: str | None = "sampled",
+        barrier: str | None = None,
+        guard: str | None = UNSET,
         clf: bool = False,
         solver: str | QPBackend = "analytic",
         *,
         time_solver: bool = False,
+        preset: str | None = None,
         **filter_options: Any,
     ) -> None:
+        chosen = preset_arguments(preset, barrier, guard)
+        barrier, guard = chosen["barrier"], chosen["guard"]
         super().__init__(env)
         unwrapped = env.unwrapped
         name = type(unwrapped).__name__
@@ -486,6 +509,7 @@ class VectorSafetyFilterWrapper(gym.vector.VectorWrapper):
         valid = tuple(k for k in WRAPPER_OPTIONS if k != "log_path")
         _check_options("VectorSafetyFilterWrapper", filter_options, valid)
         self.params = params
+        self.preset = preset
         self.safety_filter = SafetyFilter(
             barrier=barrier, guard=guard, clf=clf, solver=solver, params=params, **filter_options
         )
@@ -596,3 +620,23 @@ class VectorSafetyFilterWrapper(gym.vector.VectorWrapper):
             info[key] = value
             info["_" + key] = stepped
         return obs, reward, terminated, truncated, info
+
+
+def wrap_filter(env: Any, name: str, **options: Any) -> Any:
+    """``env`` behind the filter preset ``name``; ``none`` returns ``env`` itself.
+
+    Args:
+        env: A Gymnasium ACC env.
+        name: A :data:`ncbf_gym.filter.presets.FILTERS` name.
+        **options: More :class:`SafetyFilterWrapper` arguments (``time_solver``,
+            ``log_path``, gains, ``lead_decel``).
+
+    Returns:
+        The wrapped env, or ``env`` itself for ``none``.
+
+    Raises:
+        ConfigError: ``name`` is not a preset (the message lists them).
+    """
+    if FILTERS[check_preset(name, "filter")] is None:
+        return env  # no filter: its options (time_solver, ...) have nothing to set
+    return SafetyFilterWrapper(env, preset=name, **options)

@@ -18,8 +18,7 @@ from ncbf_gym.agents import AGENTS, make_agent
 from ncbf_gym.envs.vector import ACCVectorEnv
 from ncbf_gym.errors import ConfigError, InputError, NCBFError
 from ncbf_gym.experiments.config import config_path
-from ncbf_gym.experiments.presets import wrap_filter
-from ncbf_gym.wrappers import SafetyFilterWrapper, VectorSafetyFilterWrapper
+from ncbf_gym.wrappers import SafetyFilterWrapper, VectorSafetyFilterWrapper, wrap_filter
 
 P = ACCParams()
 NAN, INF = float("nan"), float("inf")

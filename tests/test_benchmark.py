@@ -27,8 +27,8 @@ from ncbf_gym.experiments.benchmark import (
     summary_markdown,
 )
 from ncbf_gym.experiments.config import config_path
-from ncbf_gym.experiments.presets import FILTER_LABELS, FILTERS
 from ncbf_gym.filter import record
+from ncbf_gym.filter.presets import FILTER_LABELS, FILTERS
 from ncbf_gym.params import ACCParams
 from ncbf_gym.registration import ACC_ID
 from ncbf_gym.wrappers import SafetyFilterWrapper

@@ -15,7 +15,7 @@ from ncbf_gym.envs.acc import ACCEnv
 from ncbf_gym.errors import ConfigError
 from ncbf_gym.experiments import conservatism
 from ncbf_gym.experiments.conservatism import FILTER_NAMES, run_conservatism, settle_step
-from ncbf_gym.experiments.presets import wrap_filter
+from ncbf_gym.wrappers import wrap_filter
 
 SMALL = ["--v0s", "20", "25", "--steps", "1500"]
 """A small grid: from these starts every filter settles within 1,300 steps."""

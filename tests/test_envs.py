@@ -41,7 +41,11 @@ def test_ids_are_registered_idempotently():
     assert set(ENV_IDS) == {
         ACC_ID,
         ACC_NCBF_ID,
+        "ncbf_gym/ACC-NCBFPaper-v0",
+        "ncbf_gym/ACC-NCBFBraking-v0",
+        "ncbf_gym/ACC-Guard-v0",
         ACC_HOCBF_ID,
+        "ncbf_gym/ACC-Headway-v0",
         ACC_HIGHWAY_ID,
         ACC_HIGHWAY_NCBF_ID,
     }
@@ -62,7 +66,7 @@ def test_prefiltered_ids_build_the_wrapper():
     ncbf = gym.make(ACC_NCBF_ID)
     sf = ncbf.get_wrapper_attr("safety_filter")
     assert (sf.barrier, sf.guard, sf.clf, sf.solver) == ("ncbf", "sampled", False, "analytic")
-    hocbf = gym.make(ACC_HOCBF_ID, guard=None, lead="sine")
+    hocbf = gym.make(ACC_HOCBF_ID, lead="sine")  # the preset hocbf: no guard, as --filter
     sf = hocbf.get_wrapper_attr("safety_filter")
     assert (sf.barrier, sf.guard) == ("hocbf", None)
     assert hocbf.unwrapped.lead.name == "sine"

@@ -56,7 +56,7 @@ def test_wheel_maps_agents_and_configs_into_ncbf_gym(wheel):
     assert {f"ncbf_gym/configs/{y}" for y in yamls} <= names
     assert {
         "ncbf_gym/experiments/config.py",
-        "ncbf_gym/experiments/presets.py",
+        "ncbf_gym/filter/presets.py",
         "ncbf_gym/envs/acc.py",
     } <= names
     assert {"ncbf_gym/models/ppo.zip", "ncbf_gym/models/ppo_ncbf.zip"} <= names

@@ -13,7 +13,7 @@ a :class:`~ncbf_gym.errors.ConfigError` that names the value and the valid choic
 any work starts.
 
 The filter presets that configs name (``filter``, ``filters``) are in
-:mod:`ncbf_gym.experiments.presets`.
+:mod:`ncbf_gym.filter.presets`.
 """
 
 from __future__ import annotations

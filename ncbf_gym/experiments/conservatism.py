@@ -3,7 +3,7 @@
 Behind the paper's lead (constant speed ``params.vf`` = 13.89 m/s, ``lead="constant"``)
 a full-throttle policy (action +1) starts from each speed of ``v0s`` at the paper's gap
 ``z0 = params.z0`` = 100 m, once behind every filter preset of
-:data:`~ncbf_gym.experiments.presets.FILTERS` except ``none``. Each filter lets the ego
+:data:`~ncbf_gym.filter.presets.FILTERS` except ``none``. Each filter lets the ego
 close in until its constraint binds; where it then holds the gap is the filter's
 conservatism. Per filter and start the experiment reports:
 
@@ -43,8 +43,8 @@ from ncbf_gym.envs.task import GAP_RANGE, V0_RANGE
 from ncbf_gym.envs.vector import ACCVectorEnv
 from ncbf_gym.errors import ConfigError
 from ncbf_gym.experiments.bench import write_json_markdown
-from ncbf_gym.experiments.presets import FILTER_LABELS, FILTERS
 from ncbf_gym.filter import record
+from ncbf_gym.filter.presets import FILTER_LABELS, FILTERS
 from ncbf_gym.params import ACCParams
 from ncbf_gym.wrappers import VectorSafetyFilterWrapper
 
@@ -187,7 +187,7 @@ def _run_filter(
     """One filter from every start: its report and its gaps ``(steps + 1, n)`` [m]."""
     n = v0s.size
     env = VectorSafetyFilterWrapper(
-        ACCVectorEnv(n, lead="constant", params=params, max_episode_steps=steps), **FILTERS[name]
+        ACCVectorEnv(n, lead="constant", params=params, max_episode_steps=steps), preset=name
     )
     try:
         env.reset(seed=0, options={"v0": v0s, "z0": z0})

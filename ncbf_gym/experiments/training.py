@@ -57,10 +57,11 @@ from ncbf_gym.experiments.config import (
     load_yaml,
 )
 from ncbf_gym.experiments.distributed import DEFAULT_MAX_RETRIES, check_backend, run_tasks
-from ncbf_gym.experiments.presets import FILTERS, wrap_filter
 from ncbf_gym.filter import record
+from ncbf_gym.filter.presets import FILTERS
 from ncbf_gym.lead import LEAD_PROFILES
 from ncbf_gym.registration import ACC_ID
+from ncbf_gym.wrappers import wrap_filter
 
 try:
     from stable_baselines3.common.callbacks import BaseCallback as _BaseCallback
@@ -170,7 +171,7 @@ class PPOConfig:
         policy: SB3 policy name.
         n_envs: Environments stepped together (``DummyVecEnv``).
         seed: Seed of SB3 and the environments.
-        filter: Filter preset (:data:`ncbf_gym.experiments.presets.FILTERS`) around every
+        filter: Filter preset (:data:`ncbf_gym.filter.presets.FILTERS`) around every
             training env.
         env_kwargs: ``gym.make`` keyword arguments (``lead``, ``v0``, ``z0``, ``params``).
         obs_scale: Observation scales ``[v, z, v_lead]`` [m/s, m, m/s] inside the policy.

@@ -48,6 +48,7 @@ from ncbf_gym.filter.backends import (
     make_backend,
     timed_solve,
 )
+from ncbf_gym.filter.presets import UNSET, preset_arguments
 from ncbf_gym.params import ACCParams
 
 __all__ = ["SafetyFilter", "FilterResult", "INTERVENTION_TOL", "ScalarSolution"]
@@ -263,6 +264,25 @@ class SafetyFilter:
         self._args = (kb, kg, spec, model_of(p))
         self._scalar_solve = _scalar_solver(self._kernels.solve, self._args)
         self._batch = {}  # the batch loops' entry points, by "threads", made when first used
+
+    @classmethod
+    def from_preset(cls, name: str, **overrides: Any) -> SafetyFilter:
+        """The filter of the preset ``name`` (:data:`ncbf_gym.filter.presets.FILTERS`).
+
+        Args:
+            name: A preset other than ``none`` (``ncbf_paper``, ``ncbf``, ``ncbf_braking``,
+                ``guard``, ``hocbf``, ``headway``).
+            **overrides: Further :class:`SafetyFilter` arguments; an explicit ``barrier``
+                or ``guard`` replaces the preset's (``from_preset("ncbf", guard=None)``
+                is the ``ncbf_paper`` filter).
+
+        Raises:
+            ConfigError: An unknown preset (the message lists them), ``none`` (no filter)
+                or a bad argument.
+        """
+        barrier = overrides.pop("barrier", None)
+        guard = overrides.pop("guard", UNSET)
+        return cls(**preset_arguments(name, barrier, guard), **overrides)
 
     @classmethod
     def paper(

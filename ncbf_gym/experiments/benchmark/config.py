@@ -5,7 +5,7 @@ a :class:`BenchmarkConfig`; :meth:`BenchmarkConfig.cells` lists its cells (:clas
 with a seed, one episode) in grid order. Every bad key, type, value or name fails here,
 before any episode runs.
 
-A filter of the grid is a preset of :data:`ncbf_gym.experiments.presets.FILTERS`, named
+A filter of the grid is a preset of :data:`ncbf_gym.filter.presets.FILTERS`, named
 by itself (``ncbf``), or a labelled preset with options (``ncbf_declared: {preset: ncbf,
 lead_decel: 9.81}``: :class:`FilterSpec`). Every filter declares the lead's worst-case
 deceleration ``lead_decel`` [m/s^2]: its own option, else the config's top-level
@@ -32,8 +32,8 @@ from ncbf_gym.experiments.config import (
     config_path,
     load_yaml,
 )
-from ncbf_gym.experiments.presets import FILTER_LABELS, FILTERS
 from ncbf_gym.filter import SafetyFilter
+from ncbf_gym.filter.presets import FILTER_LABELS, FILTERS
 from ncbf_gym.lead import LEAD_MAX_DECEL, LEAD_PROFILES, make_lead
 from ncbf_gym.params import ACCParams
 from ncbf_gym.registration import MAX_EPISODE_STEPS
@@ -63,11 +63,12 @@ _CONFIG_KEYS = (
 _QUICK_KEYS = ("agents", "filters", "scenarios", "seeds", "max_steps")
 _SCENARIO_KEYS = ("lead", "v0", "z0")
 FILTER_OPTIONS = tuple(
-    k for k in WRAPPER_OPTIONS if k not in ("barrier", "guard", "log_path", "time_solver")
+    k for k in WRAPPER_OPTIONS if k not in ("preset", "barrier", "guard", "log_path", "time_solver")
 )
 """Options a labelled filter entry may set besides ``preset``: the
 :class:`~ncbf_gym.wrappers.SafetyFilterWrapper` arguments that the preset (``barrier``,
-``guard``) and the benchmark (``log_path``, ``time_solver``) do not set."""
+``guard``: an entry names its filter by the preset alone) and the benchmark
+(``log_path``, ``time_solver``) do not set."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -90,7 +91,7 @@ class FilterSpec:
     """A filter of the grid: a preset and its own wrapper options.
 
     Attributes:
-        preset: A :data:`ncbf_gym.experiments.presets.FILTERS` name.
+        preset: A :data:`ncbf_gym.filter.presets.FILTERS` name.
         options: :data:`FILTER_OPTIONS` of the entry as JSON text (kept hashable), e.g.
             ``'{"lead_decel": 9.81}'``; ``"{}"`` for a bare preset.
     """
@@ -144,7 +145,7 @@ def _filter_entry(entry: Any, params: ACCParams) -> tuple[str, FilterSpec]:
         d["lead_decel"] = _lead_decel(f"{where}.lead_decel", d["lead_decel"])
     if FILTERS[preset] is not None:  # option values fail here, before any work
         try:
-            SafetyFilter(**FILTERS[preset], params=params, **d)
+            SafetyFilter.from_preset(preset, params=params, **d)
         except ConfigError as exc:
             raise ConfigError(f"{where}: {exc}") from exc
     return label, FilterSpec(preset, json.dumps(d, sort_keys=True))

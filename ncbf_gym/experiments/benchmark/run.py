@@ -23,10 +23,11 @@ from tqdm.auto import tqdm
 from ncbf_gym.experiments.benchmark.config import BenchmarkConfig, Cell
 from ncbf_gym.experiments.distributed import DEFAULT_MAX_RETRIES, check_backend, run_tasks
 from ncbf_gym.experiments.metrics import METRICS, Trajectory, episode_metrics
-from ncbf_gym.experiments.presets import FILTERS, wrap_filter
 from ncbf_gym.filter import record
+from ncbf_gym.filter.presets import FILTERS
 from ncbf_gym.params import ACCParams
 from ncbf_gym.registration import ACC_ID
+from ncbf_gym.wrappers import wrap_filter
 
 __all__ = [
     "KEY_COLUMNS",
