@@ -17,15 +17,24 @@ to stdout. Bad arguments and any :class:`~ncbf_gym.errors.NCBFError` end with ex
 and a one-line message, without a traceback; so does a command that needs an optional
 package that is not installed (the message names the extra to install). A ``--backend
 ray`` run in which some tasks failed on every attempt writes everything else, lists the
-failures and ends with exit code 1. Ctrl-C during ``conservatism`` ends it with a one-line
-message and exit code 130.
+failures and ends with exit code 1.
+
+SIGINT (Ctrl-C) and SIGTERM end every command with one line on stderr ("interrupted;
+nothing written to DIR") and exit code 130 / 143: what the unfinished run wrote is deleted
+(so is a folder it created), as after an ``NCBFError``. A run owns its ``--out`` folder:
+it writes :data:`MANIFEST` there (the command, its arguments, the files written) and
+refuses a folder that holds files unless ``--overwrite`` is given and every file there is
+listed in an earlier run's manifest; then those files are deleted before the run.
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
+import dataclasses
 import json
 import logging
+import signal
 import sys
 import time
 from collections.abc import Sequence
@@ -44,6 +53,10 @@ logger = logging.getLogger("ncbf_gym.cli")
 PROG = "ncbf-gym"
 EXIT_USAGE = 2
 """Exit code of a bad argument or an ``NCBFError``."""
+EXIT_INTERRUPTED = 128 + signal.SIGINT
+"""Exit code of a run stopped by Ctrl-C (SIGINT): 130."""
+EXIT_TERMINATED = 128 + signal.SIGTERM
+"""Exit code of a run stopped by SIGTERM: 143."""
 
 
 def _grid_points(text: str) -> int:
@@ -78,6 +91,7 @@ def build_parser() -> argparse.ArgumentParser:
         ),
     )
     rep.add_argument("--out", type=Path, default=Path("results/reproduce"), help="output directory")
+    _add_overwrite(rep)
 
     feas = sub.add_parser(
         "feasibility",
@@ -93,6 +107,7 @@ def build_parser() -> argparse.ArgumentParser:
     feas.add_argument(
         "--out", type=Path, default=Path("results/feasibility"), help="output directory"
     )
+    _add_overwrite(feas)
     feas.add_argument(
         "--n-v", type=_grid_points, default=401, help="grid points in v (default 401)"
     )
@@ -156,6 +171,7 @@ def _add_train_benchmark(sub) -> None:
     train.add_argument(
         "--out", type=Path, default=None, help="output directory (default results/train/FILTER)"
     )
+    _add_overwrite(train)
     _add_backend(train, "seed")
 
     bench = sub.add_parser(
@@ -171,6 +187,7 @@ def _add_train_benchmark(sub) -> None:
     bench.add_argument(
         "--out", type=Path, default=None, help="output directory (default results/<timestamp>)"
     )
+    _add_overwrite(bench)
     bench.add_argument("--quick", action="store_true", help="the config's reduced grid")
     bench.add_argument("--agents", nargs="+", metavar="NAME", help="only these agents")
     bench.add_argument("--filters", nargs="+", metavar="NAME", help="only these filters")
@@ -204,14 +221,161 @@ def _add_backend(parser: argparse.ArgumentParser, task: str) -> None:
     )
 
 
-def _prepare_out(out: Path) -> Path:
+MANIFEST = ".ncbf-gym-run.json"
+"""The file in every ``--out`` folder that names the run which wrote it and its files."""
+
+
+class Terminated(BaseException):
+    """Raised in the main thread by the SIGTERM handler of :func:`main`, as Ctrl-C raises
+    :class:`KeyboardInterrupt`.
+
+    Attributes:
+        signum: The signal's number.
+    """
+
+    def __init__(self, signum: int) -> None:
+        super().__init__(f"signal {signum}")
+        self.signum = signum
+
+
+def _on_sigterm(signum, frame) -> None:
+    raise Terminated(signum)
+
+
+@dataclasses.dataclass
+class _Run:
+    """The output of the running command: its ``--out`` folder (or file, for ``record``)
+    and whether this run created it."""
+
+    command: str
+    argv: list[str]
+    out: Path | None = None
+    created: bool = False
+    is_file: bool = False
+    file_stat: tuple | None = None
+
+
+_RUN: _Run | None = None
+
+
+def _files(folder: Path) -> list[str]:
+    """Every file under ``folder`` but the manifest, as sorted POSIX paths relative to it."""
+    return sorted(
+        p.relative_to(folder).as_posix()
+        for p in folder.rglob("*")
+        if not p.is_dir() and p.relative_to(folder).as_posix() != MANIFEST
+    )
+
+
+def _remove(folder: Path, names: Sequence[str]) -> None:
+    """Delete ``names`` (relative to ``folder``), then the sub-folders left empty."""
+    for name in names:
+        (folder / name).unlink(missing_ok=True)
+    subdirs = sorted((p for p in folder.rglob("*") if p.is_dir()), key=lambda p: -len(p.parts))
+    for d in subdirs:
+        if not any(d.iterdir()):
+            d.rmdir()
+
+
+def _read_manifest(folder: Path) -> dict | None:
+    try:
+        manifest = json.loads((folder / MANIFEST).read_text())
+    except (OSError, ValueError):
+        return None
+    if not isinstance(manifest, dict) or not isinstance(manifest.get("files"), list):
+        return None
+    return manifest
+
+
+def _prepare_out(out: Path, overwrite: bool = False) -> Path:
+    """Create the ``--out`` folder, or check that this run may own it.
+
+    A folder that holds files is refused unless ``overwrite`` is set and every file in it
+    was written by an earlier run (listed in its :data:`MANIFEST`); then those files are
+    deleted first, so two runs' files never mix.
+
+    Raises:
+        ConfigError: ``out`` is a file, cannot be created, or holds files this run may
+            not replace.
+    """
+    run = _RUN
     if out.exists() and not out.is_dir():
         raise ConfigError(f"--out {str(out)!r} is invalid: it exists and is not a directory")
+    created = not out.exists()
+    if not created:
+        present = _files(out)
+        manifest = _read_manifest(out)
+        if manifest is None and present:
+            raise ConfigError(
+                f"--out {str(out)!r} is not empty and no ncbf-gym run wrote it (it has no "
+                f"{MANIFEST}), so neither this run nor --overwrite replaces its files: move "
+                "them away or choose another --out"
+            )
+        if manifest is not None:
+            if not overwrite:
+                raise ConfigError(
+                    f"--out {str(out)!r} holds an earlier '{PROG} {manifest.get('command')}' "
+                    "run; pass --overwrite to replace that run's files, or choose another --out"
+                )
+            foreign = sorted(set(present) - set(manifest["files"]))
+            if foreign:
+                shown = ", ".join(foreign[:3]) + (", ..." if len(foreign) > 3 else "")
+                raise ConfigError(
+                    f"--out {str(out)!r} holds {len(foreign)} file(s) that no ncbf-gym run "
+                    f"listed in its {MANIFEST} ({shown}); --overwrite replaces only an earlier "
+                    "run's files: move them away or choose another --out"
+                )
+            _remove(out, present)  # those of the manifest that are there, nothing outside
+            (out / MANIFEST).unlink(missing_ok=True)
     try:
         out.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
         raise ConfigError(f"--out {str(out)!r} is invalid: cannot create it ({exc})") from exc
+    if run is not None:
+        run.out, run.created = out, created
     return out
+
+
+def _finish_run(run: _Run) -> None:
+    """Write the manifest of a run that ended normally."""
+    if run.out is None or run.is_file:
+        return
+    manifest = {
+        "command": run.command,
+        "argv": run.argv,
+        "ncbf_gym_version": __version__,
+        "files": _files(run.out),
+    }
+    (run.out / MANIFEST).write_text(json.dumps(manifest, indent=2) + "\n")
+
+
+def _discard_run(run: _Run) -> None:
+    """Delete what a run that did not finish wrote (and the folder, if it created it)."""
+    if run.out is None:
+        return
+    if run.is_file:
+        if run.out.exists() and _stat(run.out) != run.file_stat:
+            run.out.unlink()
+        return
+    _remove(run.out, _files(run.out))  # the folder was empty or cleared when the run began
+    if run.created and not any(run.out.iterdir()):
+        run.out.rmdir()
+
+
+def _stat(path: Path) -> tuple | None:
+    try:
+        st = path.stat()
+    except OSError:
+        return None
+    return (st.st_mtime_ns, st.st_size, st.st_ino)
+
+
+def _add_overwrite(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "--overwrite",
+        action="store_true",
+        help=f"replace the files of an earlier run in --out (listed in its {MANIFEST})",
+    )
 
 
 def _write(lines: Sequence[str]) -> None:
@@ -221,7 +385,7 @@ def _write(lines: Sequence[str]) -> None:
 def _cmd_reproduce(args: argparse.Namespace) -> int:
     from ncbf_gym.experiments.reproduce import reproduce
 
-    out = _prepare_out(args.out)
+    out = _prepare_out(args.out, args.overwrite)
     t0 = time.perf_counter()
     experiment, paths = reproduce(out)
     summary = experiment.summary()
@@ -254,7 +418,7 @@ def _cmd_feasibility(args: argparse.Namespace) -> int:
     from ncbf_gym.experiments.feasibility import feasibility_map
     from ncbf_gym.params import ACCParams
 
-    out = _prepare_out(args.out)
+    out = _prepare_out(args.out, args.overwrite)
     t0 = time.perf_counter()
     params = ACCParams()
     logger.info("evaluating the feasibility map on %d x %d points", args.n_v, args.n_z)
@@ -321,7 +485,7 @@ def _cmd_train(args: argparse.Namespace) -> int:
     if args.seed is not None:
         changes["seed"] = args.seed
     config = config.replace(**changes)
-    out = _prepare_out(args.out or Path("results/train") / config.filter)
+    out = _prepare_out(args.out or Path("results/train") / config.filter, args.overwrite)
     if args.seeds is not None or args.backend != "local":
         return _train_seeds(args, config, out)
     result = train(config, out)
@@ -404,7 +568,7 @@ def _cmd_benchmark(args: argparse.Namespace) -> int:
     )
     if args.workers is not None:
         config = config.replace(workers=args.workers)
-    out = _prepare_out(args.out or Path("results") / time.strftime("%Y%m%d-%H%M%S"))
+    out = _prepare_out(args.out or Path("results") / time.strftime("%Y%m%d-%H%M%S"), args.overwrite)
     result = run_benchmark(config, out, backend=args.backend, address=args.address)
     lines = [
         f"benchmark: {len(result.rows)} episodes ({result.cells} cells x "
@@ -492,6 +656,8 @@ def _cmd_record(args: argparse.Namespace) -> int:
 
     require_extra(f"{PROG} record", "imageio")  # before the episode, as the MP4 plugin
     check_video_path(args.out)  # before the episode: an MP4 without ffmpeg fails at once
+    if _RUN is not None:  # an interrupted run removes the file it began to write
+        _RUN.out, _RUN.is_file, _RUN.file_stat = args.out, True, _stat(args.out)
     kwargs = dict(args.env_kwargs)
     try:
         env = gym.make(args.env, render_mode="rgb_array", **kwargs)
@@ -540,6 +706,7 @@ def _add_bench(sub) -> None:
     )
     bench.add_argument("--quick", action="store_true", help="a reduced run (under a minute)")
     bench.add_argument("--out", type=Path, default=Path("results/bench"), help="output directory")
+    _add_overwrite(bench)
     bench.add_argument(
         "--backends",
         nargs="+",
@@ -648,7 +815,7 @@ def _cmd_bench(args: argparse.Namespace) -> int:
 
     if args.lead_decel is not None and args.soak is None:
         raise ConfigError(f"--lead-decel {args.lead_decel!r} applies only to --soak N")
-    out = _prepare_out(args.out)
+    out = _prepare_out(args.out, args.overwrite)
     if args.solver_table or args.soak is not None:
         return _cmd_bench_extras(args, out)
     cfg = BenchConfig.quick() if args.quick else BenchConfig()
@@ -674,10 +841,6 @@ _COMMANDS["bench"] = _cmd_bench
 
 
 # ---------------------------------------------------------------------- conservatism
-EXIT_INTERRUPTED = 130
-"""Exit code of a run stopped by Ctrl-C (128 + SIGINT)."""
-
-
 def _add_conservatism(sub) -> None:
     from ncbf_gym.experiments.conservatism import DEFAULT_STEPS, DEFAULT_V0S
 
@@ -695,6 +858,7 @@ def _add_conservatism(sub) -> None:
     cons.add_argument(
         "--out", type=Path, default=Path("results/conservatism"), help="output directory"
     )
+    _add_overwrite(cons)
     cons.add_argument(
         "--v0s",
         type=float,
@@ -719,18 +883,14 @@ def _cmd_conservatism(args: argparse.Namespace) -> int:
         write_conservatism,
     )
 
-    out = _prepare_out(args.out)
+    out = _prepare_out(args.out, args.overwrite)
     command = "ncbf-gym conservatism"
     if list(args.v0s) != list(DEFAULT_V0S):
         command += " --v0s " + " ".join(f"{v:g}" for v in args.v0s)
     if args.steps != DEFAULT_STEPS:
         command += f" --steps {args.steps}"
-    try:
-        result = run_conservatism(args.v0s, args.steps)
-        paths = write_conservatism(result, out, command)
-    except KeyboardInterrupt:
-        sys.stderr.write(f"{PROG} conservatism: interrupted\n")
-        return EXIT_INTERRUPTED
+    result = run_conservatism(args.v0s, args.steps)
+    paths = write_conservatism(result, out, command)
     s = result.summary
     n = len(s["setting"]["v0s"])
     lines = [
@@ -768,6 +928,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         The exit code: 0 on success, 2 on a bad argument or an ``NCBFError``
         (``--help`` and ``--version`` return 0).
     """
+    global _RUN
     parser = build_parser()
     try:
         args = parser.parse_args(argv)
@@ -776,8 +937,38 @@ def main(argv: Sequence[str] | None = None) -> int:
     # Progress of ncbf_gym at INFO; other libraries (matplotlib, ...) only at WARNING.
     logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
     logging.getLogger("ncbf_gym").setLevel(logging.WARNING if args.quiet else logging.INFO)
+    run = _RUN = _Run(args.command, list(sys.argv[1:] if argv is None else argv))
     try:
-        return _COMMANDS[args.command](args)
+        previous = signal.signal(signal.SIGTERM, _on_sigterm)
+    except ValueError:  # not the main thread: SIGTERM keeps its handler
+        previous = None
+    try:
+        return _run_command(args, run)
+    finally:
+        _RUN = None
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
+
+
+def _run_command(args: argparse.Namespace, run: _Run) -> int:
+    """Run the command of ``args``: write its manifest if it ends normally; on an error or
+    an interrupt delete what it wrote and say so in one line."""
+    try:
+        try:
+            code = _COMMANDS[args.command](args)
+        except BaseException:
+            if run.out is not None:  # what an unfinished run wrote is removed, not left half
+                with _signals_ignored():
+                    _discard_run(run)
+            raise
+        with _signals_ignored():
+            _finish_run(run)
+        return code
+    except (KeyboardInterrupt, Terminated) as exc:
+        signum = exc.signum if isinstance(exc, Terminated) else signal.SIGINT
+        kept = "nothing written" if run.out is None else f"nothing written to {run.out}"
+        sys.stderr.write(f"{PROG} {args.command}: interrupted; {kept}\n")
+        return EXIT_TERMINATED if signum == signal.SIGTERM else EXIT_INTERRUPTED
     except NCBFError as exc:
         sys.stderr.write(f"{PROG} {args.command}: error: {exc}\n")
         return EXIT_USAGE
@@ -790,6 +981,20 @@ def main(argv: Sequence[str] | None = None) -> int:
             "\n"
         )
         return EXIT_USAGE
+
+
+@contextlib.contextmanager
+def _signals_ignored():
+    """Ignore SIGINT and SIGTERM meanwhile (a second Ctrl-C must not stop the clean-up)."""
+    try:
+        saved = {s: signal.signal(s, signal.SIG_IGN) for s in (signal.SIGINT, signal.SIGTERM)}
+    except ValueError:  # not the main thread
+        saved = {}
+    try:
+        yield
+    finally:
+        for s, handler in saved.items():
+            signal.signal(s, handler)
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -60,7 +60,7 @@ def test_feasibility_takes_a_declared_lead_decel(tmp_path, capsys):
     summary = json.loads((out / "summary.json").read_text())
     assert summary["hard_part_sampled_guard"]["lead_decel"] == 9.81
     assert "lead_decel=9.81 m/s^2" in capsys.readouterr().out
-    assert main([*argv, "--lead-decel", "-1"]) == 2
+    assert main([*argv, "--overwrite", "--lead-decel", "-1"]) == 2
     err = capsys.readouterr().err
     assert "lead_decel=-1.0" in err and "Traceback" not in err
 

@@ -64,7 +64,7 @@ def test_each_path_written_is_printed_once(tmp_path):
         env=env,
     )
     assert proc.returncode == 0, proc.stderr
-    written = sorted(out.iterdir())
+    written = sorted(p for p in out.iterdir() if p.name != ".ncbf-gym-run.json")  # manifest
     assert {p.name for p in written} == {
         "feasibility_map.png",
         "grid.npz",

@@ -187,4 +187,6 @@ def test_ctrl_c_says_it_was_interrupted(tmp_path, capsys, monkeypatch):
     monkeypatch.setattr(conservatism, "run_conservatism", interrupted)
     assert main(["-q", "conservatism", "--out", str(tmp_path / "o")]) == 130
     captured = capsys.readouterr()
-    assert captured.err.strip() == "ncbf-gym conservatism: interrupted" and captured.out == ""
+    expected = f"ncbf-gym conservatism: interrupted; nothing written to {tmp_path / 'o'}"
+    assert captured.err.strip() == expected and captured.out == ""
+    assert not (tmp_path / "o").exists()  # the folder it created is gone

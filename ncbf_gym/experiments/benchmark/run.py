@@ -9,9 +9,11 @@ worker processes or as Ray tasks, and returns the results in grid order.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import multiprocessing
 import os
+import signal
 import time
 from concurrent.futures import ProcessPoolExecutor
 from typing import Any
@@ -187,6 +189,39 @@ def _init_worker() -> None:
         pass
 
 
+_QUIET = (signal.SIGINT, signal.SIGTERM)
+
+
+def _quiet_worker() -> None:
+    """A local worker ignores SIGINT and SIGTERM: Ctrl-C reaches the whole process group,
+    and the parent, which handles it, stops its workers (:func:`_stop_workers`); so no
+    worker prints a traceback. It starts with both blocked (:func:`_signals_blocked`)."""
+    for s in _QUIET:
+        signal.signal(s, signal.SIG_IGN)
+    signal.pthread_sigmask(signal.SIG_UNBLOCK, _QUIET)
+
+
+@contextlib.contextmanager
+def _signals_blocked():
+    """Block SIGINT and SIGTERM while the pool starts its workers: they inherit the mask,
+    so they cannot be stopped while they import (before :func:`_quiet_worker`); here a
+    signal that came meanwhile is delivered when the block ends."""
+    old = signal.pthread_sigmask(signal.SIG_BLOCK, _QUIET)
+    try:
+        yield
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, old)
+
+
+def _stop_workers(pool: ProcessPoolExecutor) -> None:
+    """Kill the worker processes of ``pool`` and drop its pending tasks."""
+    processes = list((getattr(pool, "_processes", None) or {}).values())
+    for p in processes:
+        if p.is_alive():
+            p.kill()
+    pool.shutdown(wait=True, cancel_futures=True)
+
+
 @dataclasses.dataclass
 class GridRun:
     """What :func:`run_grid` returns.
@@ -275,10 +310,17 @@ def run_grid(
                 bar.update(1)
         else:
             ctx = multiprocessing.get_context("spawn")
-            with ProcessPoolExecutor(config.workers, mp_context=ctx) as pool:
-                for res in pool.map(_run_task, tasks, chunksize=4):
+            pool = ProcessPoolExecutor(config.workers, mp_context=ctx, initializer=_quiet_worker)
+            try:
+                with _signals_blocked():  # the workers start with it
+                    results = pool.map(_run_task, tasks, chunksize=4)
+                for res in results:
                     out.append(res)
                     bar.update(1)
+            except BaseException:  # Ctrl-C, SIGTERM, a failed task: stop the workers now
+                _stop_workers(pool)
+                raise
+            pool.shutdown()
     finally:
         bar.close()
     results = [(cell, seed, res) for (cell, seed), res in zip(tasks, out, strict=True)]
