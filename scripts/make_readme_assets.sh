@@ -1,8 +1,8 @@
 #!/usr/bin/env bash
 # Regenerates the numbers and pictures quoted in README.md (a thin call of the CLI).
 set -euo pipefail
-ncbf-gym reproduce --out results/reproduce
-ncbf-gym feasibility --out results/feasibility
+ncbf-gym reproduce --overwrite --out results/reproduce
+ncbf-gym feasibility --overwrite --out results/feasibility
 mkdir -p docs/img
 cp results/reproduce/fig4_states.png docs/img/reproduce_states.png
 cp results/feasibility/feasibility_map.png docs/img/feasibility_map.png
