@@ -191,3 +191,16 @@ def test_an_error_mid_run_leaves_nothing(tmp_path, monkeypatch, capsys):
     assert main(["-q", "conservatism", "--out", str(out), *SMALL]) == 2
     assert "disk full" in capsys.readouterr().err
     assert not out.exists()
+
+
+def test_benchmark_overwrite_drops_the_earlier_grids_pictures(tmp_path, capsys):
+    out = tmp_path / "b"
+    small = ["-q", "benchmark", "--quick", "--agents", "idm", "--filters", "none", "--seeds", "1"]
+    assert main([*small, "--scenarios", "paper", "brake", "--out", str(out)]) == 0
+    assert (out / "traces_brake.png").exists()
+    assert main([*small, "--scenarios", "paper", "--out", str(out)]) == 2
+    assert (out / "traces_brake.png").exists()  # refused: nothing changed
+    assert main([*small, "--scenarios", "paper", "--overwrite", "--out", str(out)]) == 0
+    present = sorted(p.name for p in out.iterdir())
+    assert "traces_brake.png" not in present and "traces_paper.png" in present
+    assert json.loads((out / MANIFEST).read_text())["files"] == sorted(set(present) - {MANIFEST})
