@@ -14,6 +14,7 @@ from typing import TYPE_CHECKING
 
 import matplotlib
 import numpy as np
+from matplotlib import patheffects
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.colors import ListedColormap
 from matplotlib.figure import Figure
@@ -288,7 +289,8 @@ def fig_feasibility(fmap: FeasibilityMap, path: str | Path) -> Path:
     a0 = fmap.params.a0
     vv, zz = np.meshgrid(fmap.v, fmap.z)
     # 0 infeasible, 1 feasible, 2 undefined, 3 feasible with the NCBF row relaxed
-    colors = {0: "#d9534f", 1: "#5cb85c", 2: "#bbbbbb", 3: "#f0c419"}
+    # Okabe-Ito blue / orange / yellow: apart for every common colour-vision deficiency
+    colors = {0: "#E69F00", 1: "#0072B2", 2: "#bbbbbb", 3: "#F0E442"}
     cmap = ListedColormap([colors[k] for k in range(4)])
     t2_img = np.where(fmap.theorem2_defined, fmap.theorem2.astype(float), 2.0)
     default_img = np.where(fmap.default_relaxed, 3.0, fmap.default_qp.astype(float))
@@ -324,16 +326,16 @@ def fig_feasibility(fmap: FeasibilityMap, path: str | Path) -> Path:
         )
         if ncbf:
             ax.contour(vv, zz, fmap.Theta, levels=[0.0], colors="k", linewidths=1.2)
-        ax.axhline(a0, color="b", ls="--", lw=1.0)
+        ax.axhline(a0, color="k", ls="--", lw=1.0)
         ax.set(xlabel="v [m/s]", ylabel="z [m]")
         ax.set_title(title, fontsize=10)
     if np.any(disagree):
-        axes[0, 1].plot(vv[disagree], zz[disagree], ".", color="orange", ms=1.5)
+        axes[0, 1].plot(vv[disagree], zz[disagree], ".", color="k", ms=1.5)
     axes[1, 0].contour(
-        vv, zz, fmap.guard_h, levels=[0.0], colors="m", linewidths=1.2, linestyles="-."
+        vv, zz, fmap.guard_h, levels=[0.0], colors="#CC79A7", linewidths=1.4, linestyles="-."
     )
     for ax in axes[1, 1:]:
-        ax.contour(vv, zz, fmap.sampled_h, levels=[0.0], colors="c", linewidths=1.6)
+        ax.contour(vv, zz, fmap.sampled_h, levels=[0.0], colors="w", linewidths=1.6)
     # The NCBF row is relaxed near where the guard's boundary meets z = a0 (v = v_lead):
     # zoom onto that corner, widened to take in every relaxed point.
     v_box = [fmap.v_lead - 5.0, fmap.v_lead + 5.0]
@@ -354,20 +356,21 @@ def fig_feasibility(fmap: FeasibilityMap, path: str | Path) -> Path:
         Patch(color=colors[2], label=r"undefined ($\theta = 0$)"),
         Patch(color=colors[3], label="feasible, NCBF row relaxed"),
         Line2D([], [], color="k", label=r"$\Theta = 0$"),
-        Line2D([], [], color="b", ls="--", label=f"$z = a_0$ = {a0:g} m"),
-        Line2D([], [], color="m", ls="-.", label=r"braking guard $h_b = 0$"),
+        Line2D([], [], color="k", ls="--", label=f"$z = a_0$ = {a0:g} m"),
+        Line2D([], [], color="#CC79A7", ls="-.", label=r"braking guard $h_b = 0$"),
         Line2D(
             [],
             [],
-            color="c",
+            color="w",
             lw=1.6,
+            path_effects=[patheffects.withStroke(linewidth=3.0, foreground="k")],
             label=(
                 rf"sampled guard $h_b = 0$ ($\beta$ = {beta} m/s$^2$): inside "
                 f"{hard['inside_safe_set']:,} points, {hard['infeasible_inside']} infeasible; "
                 f"outside {hard['outside_safe_set']:,}, {hard['infeasible_outside']:,} infeasible"
             ),
         ),
-        Line2D([], [], color="orange", marker=".", ls="", label="differs from Theorem 2"),
+        Line2D([], [], color="k", marker=".", ls="", label="differs from Theorem 2"),
     ]
     fig.legend(handles=handles, loc="outside lower center", ncols=3, fontsize=8)
     fig.suptitle(
