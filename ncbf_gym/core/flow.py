@@ -28,6 +28,10 @@ from numba import njit
 
 __all__ = ["zoh_flow"]
 
+_FEW = 0.05
+"""Where ``sqrt(D) >= _FEW s0`` the Riccati solution is written with two ``expm1`` and one
+``log1p`` (no digits cancel there); below it, near ``D = 0``, with ``cosh`` and ``sinh``."""
+
 
 @njit(cache=True)
 def _e1(y: float) -> float:
@@ -60,10 +64,21 @@ def _riccati(v0: float, a: float, s0: float, k: float, t: float) -> tuple[float,
     d = s0 * s0 + a * k
     if d > 0.0:
         s = math.sqrt(d)
+        ds = a * k / (s + s0)  # s - s0, without the cancellation
+        e1 = math.expm1(ds * t)  # e^((s - s0) t) - 1
+        e2 = math.expm1(-(s + s0) * t)  # e^(-(s + s0) t) - 1
+        q = 0.5 * (e1 * (1.0 + s0 / s) + e2 * ds / s)
+        if s >= _FEW * s0:
+            # e^(-s0 t) C and e^(-s0 t) S from e1, e2 (the factor e^(-s0 t) cancels in v,
+            # and dist needs only 1 + eps = e^(-s0 t) y2); e1 - e2 ~ 2 s t loses at most
+            # (s + s0)/(2 s) <= (1 + 1/_FEW)/2 = 10.5 times the rounding of e1 and e2.
+            half = 0.5 * (e1 - e2)
+            c_e = 1.0 + 0.5 * (e1 + e2)
+            s_e = half / s
+            eps = q + s_e * k * v0
+            return ((c_e - s0 * s_e) * v0 + a * s_e) / (1.0 + eps), math.log1p(eps) / k
         c = math.cosh(s * t)
         big_s = math.sinh(s * t) / s
-        ds = a * k / (s + s0)  # s - s0, without the cancellation
-        q = 0.5 * (math.expm1(ds * t) * (1.0 + s0 / s) + math.expm1(-(s + s0) * t) * ds / s)
         eps = q + math.exp(-s0 * t) * big_s * k * v0
         dist = math.log1p(eps) / k
     else:
@@ -71,7 +86,9 @@ def _riccati(v0: float, a: float, s0: float, k: float, t: float) -> tuple[float,
             s = math.sqrt(-d)
             half = math.sin(0.5 * s * t)
             c_minus_1 = -2.0 * half * half
-            big_s = math.sin(s * t) / s
+            # sin(s t) = 2 sin(x) cos(x), x = s t/2 < pi/4: D < 0 needs a < 0, and the
+            # car stops at t_s = atan(s/R)/s < pi/(2 s), so t <= t_s here.
+            big_s = 2.0 * half * math.sqrt(1.0 - half * half) / s
         else:
             c_minus_1 = 0.0
             big_s = t
