@@ -8,7 +8,7 @@ agents:                        # label -> {name: ncbf_gym.agents.make_agent name
   full_throttle: {name: full_throttle}
   paper_qp: {name: paper_qp}   # the paper's NCBF-CLF-QP controller
   ppo: {name: ppo, model: ppo}             # shipped PPO, trained without a filter
-  ppo_ncbf: {name: ppo, model: ppo_ncbf}   # shipped PPO, trained behind NCBF + braking guard
+  ppo_ncbf: {name: ppo, model: ppo_ncbf}   # shipped PPO, trained behind the default filter
 filters:                       # preset names (ncbf_gym.filter.presets), or
   - none                       # label: {preset: name, **SafetyFilterWrapper options}
   - ncbf_paper

@@ -5,7 +5,7 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 ncbf-gym train --overwrite --filter none --out results/train/ppo        # PPO, no filter
-ncbf-gym train --overwrite --filter ncbf --out results/train/ppo_ncbf   # PPO behind NCBF + braking guard
+ncbf-gym train --overwrite --filter ncbf --out results/train/ppo_ncbf   # PPO behind the default filter
 for name in ppo ppo_ncbf; do
   cp "results/train/$name/model.zip" "ncbf_gym/models/$name.zip"
   cp "results/train/$name/config.yaml" "ncbf_gym/models/$name.yaml"

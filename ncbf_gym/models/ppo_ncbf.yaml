@@ -1,4 +1,5 @@
 ncbf_gym/ACC-v0:
+  algo: ppo
   n_timesteps: 150000
   policy: MlpPolicy
   n_envs: 4
