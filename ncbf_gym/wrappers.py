@@ -302,10 +302,16 @@ class SafetyFilterWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
             and v_lead >= 0.0
             and math.isfinite(v + z + v_lead)
         ):
-            # The lean path (analytic backend, float state): the filter's scalar solver,
+            # The lean path (analytic backend, float state): the filter's compiled solver,
             # the same numbers as certify() without building a FilterResult.
-            u_safe, feasible, slack, barrier, guard, active, relaxation = solve(v, z, v_lead, u_nom)
-            status = "optimal" if feasible else "infeasible"
+            u_safe, feasible, slack, barrier, guard, code, relaxation = solve(
+                *self._solve_args, v, z, v_lead, u_nom
+            )
+            active = record.ACTIVE_CODES[code]
+            if feasible:
+                status, status_code = "optimal", record.OPTIMAL
+            else:
+                status, status_code = "infeasible", record.INFEASIBLE
             fallback, failed, solve_time = not feasible, False, 0.0
         else:
             res = self.safety_filter.certify(v, z, v_lead, u_nom)
@@ -314,6 +320,7 @@ class SafetyFilterWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
             status, fallback = str(res.status), bool(res.fallback)
             relaxation = float(res.relaxation)
             failed = status.startswith("failed")
+            status_code = status
             solve_time = float(res.solve_time) if self.time_solver else 0.0
         self.last_status = status
         if u_safe == u_nom and not clipped:  # left alone: the action goes on as it came
@@ -354,7 +361,7 @@ class SafetyFilterWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
             guard,
             slack,
             active,
-            status,
+            status_code,
             solve_time,
         )
         totals.write(info)
@@ -390,6 +397,7 @@ class SafetyFilterWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         state["_log_file"] = None
         state["safety_filter"] = None
         state["_solve"] = None
+        state["_solve_args"] = ()
         return state
 
     def __setstate__(self, state: dict[str, Any]) -> None:
@@ -400,7 +408,8 @@ class SafetyFilterWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
     def _bind_solver(self) -> None:
         # The filter's lean scalar solver, or None: a numeric backend, or solve times
         # asked for, go through SafetyFilter.certify.
-        self._solve = None if self.time_solver else self.safety_filter.scalar_solver()
+        compiled = None if self.time_solver else self.safety_filter.compiled_solver()
+        self._solve, self._solve_args = (None, ()) if compiled is None else compiled
 
 
 class FilteredEnv(gym.Env):

@@ -10,6 +10,7 @@ import pytest
 import reference as ref
 
 from ncbf_gym import ACCParams, SafetyFilter
+from ncbf_gym.filter import record
 
 PARAMS = ACCParams()
 A_TOL = 1e-11
@@ -153,3 +154,28 @@ def test_the_lean_array_paths_keep_the_shape_and_the_types(shape):
         one = flt.certify(float(v[idx]), float(z[idx]), float(vl[idx]), float(u[idx]))
         for name in FIELDS:
             assert getattr(res, name)[idx] == getattr(one, name), (name, idx)
+
+
+@pytest.mark.parametrize("barrier", ["ncbf_implicit", "ncbf", "hocbf"])
+def test_compiled_solver_gives_certify_numbers_with_codes(barrier):
+    """``compiled_solver()`` (the wrappers' lean call) returns what ``certify`` gives on the
+    same floats, the binding row as the index of its name; ``None`` for a numeric
+    backend, whose solves go through certify."""
+    flt = SafetyFilter(barrier=barrier, guard="sampled", clf=True)
+    solve, args = flt.compiled_solver()
+    for v, z, vl, u in _states(200, 7):
+        v, vl = max(v, 0.0), max(vl, 0.0)
+        res = flt.certify(float(v), float(z), float(vl), float(u))
+        u_safe, feasible, slack, barrier_value, guard_value, code, relax = solve(
+            *args, float(v), float(z), float(vl), float(u)
+        )
+        assert (u_safe, feasible, slack, barrier_value, guard_value) == (
+            res.u,
+            res.feasible,
+            res.slack,
+            res.barrier,
+            res.guard,
+        )
+        assert record.ACTIVE_NAMES[code] == res.active
+        assert relax == res.relaxation
+    assert SafetyFilter(solver="daqp").compiled_solver() is None

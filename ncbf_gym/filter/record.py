@@ -94,6 +94,12 @@ backend failed; the exact solution was applied; the reason is in the log and in
 _ACTIVE_CODE = {name: np.int64(i) for i, name in enumerate(ACTIVE_NAMES)}
 _STATUS_CODE = {name: np.int64(i) for i, name in enumerate(STATUS_NAMES)}
 FAILED = _STATUS_CODE["failed"]
+ACTIVE_CODES = tuple(_ACTIVE_CODE[name] for name in ACTIVE_NAMES)
+"""``ACTIVE_CODES[i]``: code ``i`` of :data:`ACTIVE` as the ``numpy.int64`` the record holds."""
+OPTIMAL = _STATUS_CODE["optimal"]
+"""The :data:`SOLVER_STATUS` code of an exact solution."""
+INFEASIBLE = _STATUS_CODE["infeasible"]
+"""The :data:`SOLVER_STATUS` code of an infeasible QP (the fallback was applied)."""
 
 
 def active_code(name: Any) -> Any:
@@ -400,10 +406,12 @@ def write_step(
     units of :data:`STEP_FIELDS`; ``active`` and ``status`` may be names (strings, or
     arrays of them), which are stored as their codes. One store per key.
     """
-    if not isinstance(active, np.integer | int) and not _is_codes(active):
-        active = active_code(active)
-    if not isinstance(status, np.integer | int) and not _is_codes(status):
-        status = status_code(status)
+    if type(active) is not np.int64:  # the scalar wrappers pass codes: no conversion
+        if not isinstance(active, np.integer | int) and not _is_codes(active):
+            active = active_code(active)
+    if type(status) is not np.int64:
+        if not isinstance(status, np.integer | int) and not _is_codes(status):
+            status = status_code(status)
     info[ACTION_RAW] = action_raw
     info[U_NOMINAL] = u_nominal
     info[U_SAFE] = u_safe

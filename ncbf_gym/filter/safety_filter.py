@@ -59,6 +59,7 @@ ON_FAILURE = ("analytic", "raise")
 _FLOATS = frozenset({float, int, np.float64})
 """Argument types of the scalar path (any other type takes the batched path)."""
 _LABELS = np.array(kernel.LABELS, dtype=object)
+_NAMES = kernel.LABELS  # the same names, as a tuple of str (one state)
 _VALID = entry_point(valid_states, *(np.zeros(1),) * 4)
 """:func:`~ncbf_gym.core.model.valid_states` on flat float64 arrays, without dispatch."""
 _STATUS = np.array(["infeasible", "optimal"], dtype=object)
@@ -270,7 +271,8 @@ class SafetyFilter:
         )
         self._kernels = kernel.kernels(bar.lie, guard.lie)
         self._args = (kb, kg, spec, model_of(p))
-        self._scalar_solve = _scalar_solver(self._kernels.solve, self._args)
+        self._solve_one = entry_point(self._kernels.solve, *self._args, 1.0, 1.0, 1.0, 1.0)
+        self._scalar_solve = _scalar_solver(self._solve_one, self._args)
         self._batch = {}  # the batch loops' entry points, by "threads", made when first used
 
     @classmethod
@@ -301,7 +303,7 @@ class SafetyFilter:
 
     def __getstate__(self) -> dict:
         state = self.__dict__.copy()
-        for compiled in ("_scalar_solve", "_args", "_kernels", "_batch"):
+        for compiled in ("_solve_one", "_scalar_solve", "_args", "_kernels", "_batch"):
             del state[compiled]  # rebuilt on unpickling
         return state
 
@@ -334,6 +336,18 @@ class SafetyFilter:
         where ``feasible``, else ``"infeasible"`` with the fallback applied.
         """
         return self._scalar_solve if self.backend is None else None
+
+    def compiled_solver(self) -> tuple[Any, tuple] | None:
+        """The compiled exact solver of one state and its bound arguments, or ``None`` with
+        a numeric backend: the leanest call, for a caller that steps one state at a time.
+
+        ``solve, args = f.compiled_solver()``; ``solve(*args, v, z, v_lead, u_ref)`` takes
+        finite floats with ``v, v_lead >= 0`` (unchecked, as for :meth:`scalar_solver`) and
+        returns ``(u, feasible, slack, barrier, guard, code, relaxation)``: the tuple of
+        :meth:`scalar_solver` with the binding row as its code (an ``int``, the index of
+        its name in :data:`~ncbf_gym.filter.record.ACTIVE_NAMES`).
+        """
+        return None if self.backend is not None else (self._solve_one, self._args)
 
     def problem(self, v, z, v_lead, u_ref) -> Problem:
         """The QPs of the states: the rows the numeric backends receive (scaled units).
@@ -374,7 +388,7 @@ class SafetyFilter:
             and v_lead >= 0.0
             and math.isfinite(v + z + v_lead + u_ref)
         ):
-            return self._certify_one(float(v), float(z), float(v_lead), float(u_ref))
+            return self._certify_one(v, z, v_lead, u_ref)
         v, z, v_lead, u_ref, shape = self._arrays(v, z, v_lead, u_ref)
         if self.backend is None:
             result = self._certify_exact(v, z, v_lead, u_ref)
@@ -422,12 +436,15 @@ class SafetyFilter:
         return (*flat, shape)
 
     def _certify_one(self, v: float, z: float, v_lead: float, u_ref: float) -> FilterResult:
-        """One state with the exact solver, in floats."""
+        """One state with the exact solver; the arguments are Python or numpy floats or
+        ints (the compiled entry point takes each as a float64)."""
+        kb, kg, spec, m = self._args
         t0 = time.perf_counter()
-        u, feasible, slack, barrier, guard, active, relaxation = self._scalar_solve(
-            v, z, v_lead, u_ref
+        u, feasible, slack, barrier, guard, code, relaxation = self._solve_one(
+            kb, kg, spec, m, v, z, v_lead, u_ref
         )
         solve_time = time.perf_counter() - t0
+        u_ref = float(u_ref)
         correction = u - u_ref
         return FilterResult(  # positional, in the order of the fields (twice as fast)
             u,
@@ -438,7 +455,7 @@ class SafetyFilter:
             slack,
             barrier,
             guard,
-            active,
+            _NAMES[code],
             "optimal" if feasible else "infeasible",
             not feasible,
             solve_time,
@@ -555,12 +572,11 @@ class SafetyFilter:
 
 
 def _scalar_solver(
-    solve_kernel: Any, args: tuple
+    solve: Any, args: tuple
 ) -> Callable[[float, float, float, float], ScalarSolution]:
-    """The kernel ``solve`` for one state of floats, its arguments ``args`` bound and its
-    dispatch skipped (:func:`~ncbf_gym.core.compiled.entry_point`)."""
+    """The entry point ``solve`` of the kernel for one state
+    (:func:`~ncbf_gym.core.compiled.entry_point`), its arguments ``args`` bound."""
     kb, kg, spec, m = args
-    solve = entry_point(solve_kernel, *args, 1.0, 1.0, 1.0, 1.0)
     labels = kernel.LABELS
 
     def solve_one(v: float, z: float, v_lead: float, u_ref: float) -> ScalarSolution:
