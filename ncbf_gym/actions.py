@@ -13,11 +13,75 @@ import math
 from typing import Any
 
 import numpy as np
+from numba import njit
 
+from ncbf_gym._compiled import entry_point
 from ncbf_gym.errors import ConfigError, InputError
 from ncbf_gym.params import ACCParams
 
-__all__ = ["ForceMap", "batch_actions", "scalar_action"]
+__all__ = [
+    "ForceMap",
+    "force_rule",
+    "action_rule",
+    "clipped_action_rule",
+    "batch_actions",
+    "scalar_action",
+]
+
+
+@njit(cache=True)
+def force_rule(a, u_mid, a_mid, gain):
+    """The force [N] of the action ``a``: ``u_mid + (a - a_mid) gain`` (:class:`ForceMap`)."""
+    return u_mid + (a - a_mid) * gain
+
+
+@njit(cache=True)
+def action_rule(u, u_mid, a_mid, gain):
+    """The action of the force ``u`` [N]: ``a_mid + (u - u_mid) / gain``, the inverse of
+    :func:`force_rule`."""
+    return a_mid + (u - u_mid) / gain
+
+
+@njit(cache=True)
+def clipped_action_rule(u, u_mid, a_mid, gain, low, high):
+    """:func:`action_rule` clipped to ``[low, high]``: ``min(max(a, low), high)``."""
+    return min(max(action_rule(u, u_mid, a_mid, gain), low), high)
+
+
+@njit(cache=True)
+def _clipped_many(u, u_mid, a_mid, gain, low, high, out):
+    for i in range(u.size):
+        out[i] = clipped_action_rule(u[i], u_mid, a_mid, gain, low, high)
+
+
+@njit(cache=True)
+def _force_many(a, u_mid, a_mid, gain, out):
+    for i in range(a.size):
+        out[i] = force_rule(a[i], u_mid, a_mid, gain)
+
+
+@njit(cache=True)
+def _action_many(u, u_mid, a_mid, gain, out):
+    for i in range(u.size):
+        out[i] = action_rule(u[i], u_mid, a_mid, gain)
+
+
+_FORCE = entry_point(force_rule, 1.0, 1.0, 1.0, 1.0)
+_ACTION = entry_point(action_rule, 1.0, 1.0, 1.0, 1.0)
+_CLIPPED = entry_point(clipped_action_rule, 1.0, 1.0, 1.0, 1.0, -1.0, 1.0)
+
+
+def _map(scalar: Any, loop: Any, x: Any, consts: tuple[float, ...]) -> Any:
+    """``scalar`` on a number (a float back), ``loop`` on each element of an array."""
+    if type(x) is float:
+        return scalar(x, *consts)
+    arr = np.asarray(x, dtype=np.float64)
+    if arr.ndim == 0:
+        return np.float64(scalar(float(arr), *consts))
+    flat = np.ascontiguousarray(arr).reshape(-1)
+    out = np.empty_like(flat)
+    loop(flat, *consts, out)
+    return out.reshape(arr.shape)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -55,6 +119,12 @@ class ForceMap:
             self, "_gain", (0.5 * (self.u_max - self.u_min)) / (0.5 * (self.high - self.low))
         )
 
+    @property
+    def consts(self) -> tuple[float, float, float]:
+        """``(u_mid [N], a_mid [-], gain [N])``: the arguments of :func:`force_rule` and
+        :func:`action_rule` after the action or force."""
+        return self._u_mid, self._a_mid, self._gain
+
     @classmethod
     def of(cls, params: ACCParams, low: float = -1.0, high: float = 1.0) -> ForceMap:
         """The map of the input limits of ``params`` from the action interval ``[low, high]``."""
@@ -63,19 +133,14 @@ class ForceMap:
     def force(self, action: float | np.ndarray) -> float | np.ndarray:
         """Force [N] of an action or an array of them (linear; outside the bounds maps
         outside the input limits)."""
-        return self._u_mid + (action - self._a_mid) * self._gain
+        return _map(_FORCE, _force_many, action, self.consts)
 
     def action(self, u: float | np.ndarray, clip: bool = False) -> float | np.ndarray:
         """Action of a force ``u`` [N] or an array of them, the inverse of :meth:`force`;
         ``clip`` to the action bounds."""
-        a = self._a_mid + (u - self._u_mid) / self._gain
         if not clip:
-            return a
-        if type(a) is float:  # the lean path of one force: min(max(a, low), high)
-            return self.low if a < self.low else (self.high if a > self.high else a)
-        if isinstance(a, np.ndarray):
-            return np.minimum(np.maximum(a, self.low), self.high)
-        return min(max(a, self.low), self.high)
+            return _map(_ACTION, _action_many, u, self.consts)
+        return _map(_CLIPPED, _clipped_many, u, (*self.consts, self.low, self.high))
 
 
 _NUMERIC_KINDS = frozenset("fiu")

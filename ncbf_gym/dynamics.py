@@ -19,8 +19,8 @@ import math
 
 import numpy as np
 
+from ncbf_gym._compiled import entry_point
 from ncbf_gym.core import model as kernel
-from ncbf_gym.core.compiled import entry_point
 from ncbf_gym.errors import InputError
 from ncbf_gym.params import ACCParams
 

@@ -68,10 +68,6 @@ __all__ = [
     "EPISODE_KEYS",
 ]
 
-_OPTIMAL = record.status_code("optimal")
-_INFEASIBLE = record.status_code("infeasible")
-"""The record's codes of the exact solver's two statuses (a feasible QP, the fallback)."""
-
 _FILTER_OPTIONS = (
     "hocbf_gains",
     "headway_time",
@@ -545,10 +541,8 @@ class VectorSafetyFilterWrapper(gym.vector.VectorWrapper):
         self._totals = VectorTotals(n, params.a0)
         self._all_stepped = np.ones(n, dtype=bool)
         self._all_stepped.flags.writeable = False
-        self.last_status = np.full(n, "optimal", dtype=object)
-        """The filter's status of each environment at the last step, as text: the record
-        holds its code (:data:`~ncbf_gym.filter.record.SOLVER_STATUS`); a failed numeric
-        solve's text keeps the reason (``"failed: <reason>"``)."""
+        self._last_status = np.full(n, "optimal", dtype=object)
+        self._status_codes: np.ndarray | None = None  # the analytic path's, made text lazily
         mode = self.env.metadata.get("autoreset_mode", AutoresetMode.NEXT_STEP)
         self._same_step = AutoresetMode(mode) is AutoresetMode.SAME_STEP
         if self._same_step and inspect.getattr_static(unwrapped, "end_gaps", None) is None:
@@ -556,6 +550,17 @@ class VectorSafetyFilterWrapper(gym.vector.VectorWrapper):
                 f"VectorSafetyFilterWrapper needs a same-step vector env whose unwrapped "
                 f"exposes end_gaps; {name} has none (use ncbf_gym.envs.vector.ACCVectorEnv)"
             )
+
+    @property
+    def last_status(self) -> np.ndarray:
+        """The filter's status of each environment at the last step, as text (an object
+        array): the record holds its code (:data:`~ncbf_gym.filter.record.SOLVER_STATUS`);
+        a failed numeric solve's text keeps the reason (``"failed: <reason>"``)."""
+        if self._status_codes is not None:
+            ok = self._status_codes == record.OPTIMAL
+            self._last_status = np.where(ok, "optimal", "infeasible").astype(object)
+            self._status_codes = None
+        return self._last_status
 
     @property
     def autoreset_mode(self) -> AutoresetMode:
@@ -600,6 +605,12 @@ class VectorSafetyFilterWrapper(gym.vector.VectorWrapper):
                     f"actions of environments {idx} are not finite ({a[idx].tolist()}): "
                     f"VectorSafetyFilterWrapper expects {self._expected}"
                 )
+        if self.safety_filter.backend is None and not self.time_solver:
+            states = inner.acc_states
+            codes = (record.OPTIMAL, record.INFEASIBLE)
+            cert = self.safety_filter.certify_actions(a, resets, self.force_map, states, codes)
+            if cert is not None:  # else a state is not valid: certify below says which
+                return self._step_certified(cert, shape, resets, any_reset)
         if any_reset:
             a = np.where(resets, 0.0, a)  # an ignored action; keeps the certify input finite
         a_raw = a
@@ -611,30 +622,19 @@ class VectorSafetyFilterWrapper(gym.vector.VectorWrapper):
         res = self.safety_filter.certify(v, z, v_lead, u_nom)
         a_safe = np.where(res.u == u_nom, a, self.force_map.action(res.u, clip=True))
         obs, reward, terminated, truncated, info = self.env.step(a_safe.reshape(shape))
-        if record.has_record(info):
-            raise ConfigError(
-                "the vector env's info already has safety/ keys: is there a second safety "
-                "filter inside this VectorSafetyFilterWrapper?"
-            )
-        for where in (info, info.get("final_info", {})):
-            if "action_clipped" in where:  # clipped here, or by the env itself
-                where["action_clipped"] = clipped | where["action_clipped"]
+        self._check_info(info, clipped)
         z_next = inner.end_gaps if self._same_step else inner.acc_states[1].copy()
-        self.last_status = np.asarray(res.status)
+        self._last_status = np.asarray(res.status)
+        self._status_codes = None
         if self.safety_filter.backend is not None:  # the analytic path never fails
             failed = np.char.startswith(res.status.astype(str), "failed")
             status = res.status
         else:
             failed = None  # and its status is optimal or infeasible, by feasible
-            status = np.where(res.feasible, _OPTIMAL, _INFEASIBLE)
-        totals = self._totals
-        if any_reset:  # these environments start new episodes and have no record
-            stepped = where = ~resets
-            totals.restart(resets, z_next[resets])
-        else:
-            stepped, where = self._all_stepped, True
+            status = np.where(res.feasible, record.OPTIMAL, record.INFEASIBLE)
+        stepped, where = self._count(resets, any_reset, z_next)
         abs_corr = np.abs(res.correction)
-        totals.add(
+        self._totals.add(
             res.intervened, res.feasible, res.fallback, res.relaxed, failed, abs_corr, z_next, where
         )
         if any_reset and not stepped.any():
@@ -659,6 +659,64 @@ class VectorSafetyFilterWrapper(gym.vector.VectorWrapper):
             status,
             res.solve_time if self.time_solver else np.zeros(n),
         )
+        return self._finish(step, stepped, obs, reward, terminated, truncated, info)
+
+    def _count(
+        self, resets: np.ndarray, any_reset: bool, z_next: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray | bool]:
+        """Restart the totals of the environments this step resets; the mask of those that
+        stepped and the ``where`` of :meth:`VectorTotals.add`."""
+        if any_reset:  # these environments start new episodes and have no record
+            self._totals.restart(resets, z_next[resets])
+            stepped = ~resets
+            return stepped, stepped
+        return self._all_stepped, True
+
+    def _step_certified(
+        self, cert: Any, shape: tuple[int, ...], resets: np.ndarray, any_reset: bool
+    ) -> tuple[Any, np.ndarray, np.ndarray, np.ndarray, dict]:
+        """The rest of :meth:`step` after :meth:`SafetyFilter.certify_actions`."""
+        f, b, codes = cert
+        inner = self.env.unwrapped
+        obs, reward, terminated, truncated, info = self.env.step(f[3].reshape(shape))
+        self._check_info(info, b[0])
+        z_next = inner.end_gaps if self._same_step else inner.acc_states[1].copy()
+        self._status_codes = codes[1]
+        stepped, where = self._count(resets, any_reset, z_next)
+        self._totals.add(b[1], b[2], b[3], b[4], None, f[9], z_next, where)
+        if any_reset and not stepped.any():
+            return obs, reward, terminated, truncated, info
+        step: dict[str, Any] = {}
+        record.write_step(
+            step, f[0], f[1], f[2], f[3], b[1], f[4], b[2], b[3], b[4], f[5], f[6], f[7], f[8],
+            codes[0], codes[1], np.zeros(f.shape[1]),
+        )  # fmt: skip
+        return self._finish(step, stepped, obs, reward, terminated, truncated, info)
+
+    def _check_info(self, info: dict[str, Any], clipped: np.ndarray) -> None:
+        """Refuse a second filter inside; merge the clipped flags into ``action_clipped``."""
+        if record.has_record(info):
+            raise ConfigError(
+                "the vector env's info already has safety/ keys: is there a second safety "
+                "filter inside this VectorSafetyFilterWrapper?"
+            )
+        for where in (info, info.get("final_info", {})):
+            if "action_clipped" in where:  # clipped here, or by the env itself
+                where["action_clipped"] = clipped | where["action_clipped"]
+
+    def _finish(
+        self,
+        step: dict[str, Any],
+        stepped: np.ndarray,
+        obs: Any,
+        reward: np.ndarray,
+        terminated: np.ndarray,
+        truncated: np.ndarray,
+        info: dict[str, Any],
+    ) -> tuple[Any, np.ndarray, np.ndarray, np.ndarray, dict]:
+        """Put the step's record and the totals into ``info`` (or its ``final_info``)."""
+        inner = self.env.unwrapped
+        totals = self._totals
         step.update(totals.as_dict())
         # A key is present when some environment has it (Gymnasium's vector info); the
         # masks share one read-only array.

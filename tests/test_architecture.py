@@ -22,7 +22,13 @@ for _path in sorted((ROOT / "agents").glob("*.py")):
     MODULES[f"ncbf_gym.agents.{_path.stem}".removesuffix(".__init__")] = _path
 
 PARTS = {
-    "foundation": ("ncbf_gym.params", "ncbf_gym.errors", "ncbf_gym.actions", "ncbf_gym._validate"),
+    "foundation": (
+        "ncbf_gym.params",
+        "ncbf_gym.errors",
+        "ncbf_gym.actions",
+        "ncbf_gym._validate",
+        "ncbf_gym._compiled",
+    ),
     "lead": ("ncbf_gym.lead",),
     "kernel": ("ncbf_gym.core", "ncbf_gym.dynamics", "ncbf_gym.barriers"),
     "record": ("ncbf_gym.filter.record",),

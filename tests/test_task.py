@@ -8,6 +8,8 @@ import math
 import numpy as np
 import pytest
 
+import ncbf_gym.envs.task as task_module
+import ncbf_gym.envs.vector as vector_module
 from ncbf_gym import ACCEnv, ACCParams, ConfigError, InputError
 from ncbf_gym.envs.task import COMFORT_WEIGHT, GAP_RANGE, V0_RANGE, ACCTask, top_speed
 from ncbf_gym.envs.vector import ACCVectorEnv
@@ -273,10 +275,23 @@ def _envs():
     ],
 )
 def test_each_env_steps_by_the_task_rule(monkeypatch, rule, patch, check):
-    envs = _envs()
+    """The scalar envs call ACCTask's methods: a patched method changes what they return."""
+    envs = [e for e in _envs() if not isinstance(e[1], ACCVectorEnv)]
     monkeypatch.setattr(ACCTask, rule, patch)
     for name, _, step in envs:
         assert check(step(0.5)), f"{name} does not use ACCTask.{rule}"
+
+
+@pytest.mark.parametrize(
+    "name", ["clip_rule", "reward_rule", "cost_rule", "collision_rule", "observe_rule"]
+)
+def test_the_vector_env_steps_by_the_task_rules(name):
+    """The vector env's compiled step calls the task's compiled rules, the functions that
+    ACCTask's methods call (a patched method cannot reach a compiled loop, so this checks
+    the functions its kernel resolves; tests/test_vector.py checks that its steps equal
+    ACCEnv's under SyncVectorEnv bit for bit)."""
+    assert getattr(vector_module, name) is getattr(task_module, name)
+    assert name in vector_module._step_range.py_func.__code__.co_names
 
 
 def test_each_env_starts_and_checks_by_the_task_rules(monkeypatch):

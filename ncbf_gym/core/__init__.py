@@ -6,8 +6,8 @@ state, through a compiled entry point), the batched path (a ``prange`` loop over
 states) and the rows that the numeric QP backends receive. This subpackage imports no
 Gymnasium, no environment, no wrapper and no solver.
 
-* :mod:`ncbf_gym.core.model` -- the constants (:class:`Model`), the resistance, the drift,
-  the acceleration and one zero-order-hold RK4 period;
+* :mod:`ncbf_gym.core.model` -- the constants (:class:`Model`), the resistance, the drift
+  and one zero-order-hold period, solved exactly (:mod:`ncbf_gym.core.flow`);
 * :mod:`ncbf_gym.core.barriers` -- one file per barrier (NCBF, HOCBF, headway, the braking
   guard), each a :class:`~ncbf_gym.core.barriers.Barrier`, and their registry;
 * :mod:`ncbf_gym.core.clf` -- the CLF ``V = (v - vT)^2``;

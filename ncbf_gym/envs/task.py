@@ -7,29 +7,37 @@ ego's top speed. :class:`~ncbf_gym.envs.acc.ACCEnv`,
 :class:`~ncbf_gym.envs.vector.ACCVectorEnv` and
 :class:`~ncbf_gym.envs.highway.ACCHighwayEnv` each hold an :class:`ACCTask` and apply it.
 
-Each rule is one formula that takes floats (the scalar envs) or numpy arrays of the same
-shape (the vector env, elementwise) and gives on each element the value of the scalar
-case, bit for bit. Comparisons and arithmetic are written with operators, which mean the
-same on both; a minimum or maximum is ``xp.minimum``/``xp.maximum`` of a namespace ``xp``
-chosen by the argument's type: :class:`_Floats` (Python's ``min`` and ``max``, the same
-IEEE result at a tenth of a numpy call's cost) for a Python float, numpy for anything
-else (arrays, numpy scalars).
+Each rule is one compiled function of floats (numba, below :class:`ACCTask`, with the
+task's constants in :class:`Rules`), from which every path is built: the methods of
+:class:`ACCTask` call it on a float (through its compiled entry point) or on each element
+of a numpy array (a compiled loop), and the vector env's compiled step calls it per
+environment. So every path gives the scalar case's value, bit for bit.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import math
-from typing import Any, TypeVar
+from typing import Any, NamedTuple, TypeVar
 
 import numpy as np
 from gymnasium import spaces
+from numba import njit
 
+from ncbf_gym._compiled import entry_point
 from ncbf_gym.errors import ConfigError, InputError
 from ncbf_gym.params import ACCParams
 
 __all__ = [
     "ACCTask",
+    "Rules",
+    "clip_rule",
+    "tracking_rule",
+    "comfort_rule",
+    "reward_rule",
+    "cost_rule",
+    "collision_rule",
+    "observe_rule",
     "EPISODE_COST",
     "COMFORT_WEIGHT",
     "GAP_RANGE",
@@ -56,11 +64,129 @@ Value = TypeVar("Value", float, np.ndarray)
 """A float, or a numpy array of them (each rule applies elementwise)."""
 
 
-class _Floats:
-    """``minimum`` and ``maximum`` of floats, as ``np.minimum`` and ``np.maximum`` of arrays."""
+class Rules(NamedTuple):
+    """The constants of the compiled rules (:class:`ACCTask`'s, same names and units)."""
 
-    minimum = min
-    maximum = max
+    vT: float
+    v_scale: float
+    u_scale: float
+    a0: float
+    v_top: float
+    z_low: float
+    gap_range: float
+
+
+@njit(cache=True)
+def clip_rule(a):
+    """``(min(max(a, -1), 1), a < -1 or a > 1)``: the action [-] clipped, and whether it
+    was outside (a NaN passes unflagged)."""
+    clipped = a < -1.0 or a > 1.0
+    if not clipped:
+        return a, False
+    return (-1.0 if a < -1.0 else 1.0), True
+
+
+@njit(cache=True)
+def tracking_rule(v, r):
+    """Speed tracking ``1 - min(1, ((v - vT) / v_scale)^2)`` in ``[0, 1]`` at ``v`` [m/s]."""
+    e = (v - r.vT) / r.v_scale
+    return 1.0 - min(1.0, e * e)
+
+
+@njit(cache=True)
+def comfort_rule(u, r):
+    """Comfort term ``0.1 (u / u_scale)^2`` in ``[0, 0.1]`` of the force ``u`` [N]."""
+    c = u / r.u_scale
+    return COMFORT_WEIGHT * c * c
+
+
+@njit(cache=True)
+def reward_rule(v, u, r):
+    """Reward of a step: :func:`tracking_rule` at ``v`` [m/s] minus :func:`comfort_rule`
+    of ``u`` [N]."""
+    return tracking_rule(v, r) - comfort_rule(u, r)
+
+
+@njit(cache=True)
+def cost_rule(z, r):
+    """Cost of a step that ends with gap ``z`` [m]: 1.0 if ``z < a0``, else 0.0."""
+    return 1.0 if z < r.a0 else 0.0
+
+
+@njit(cache=True)
+def collision_rule(z):
+    """Whether a gap ``z`` [m] is a collision, ``z <= 0``: the termination."""
+    return z <= 0.0
+
+
+@njit(cache=True)
+def observe_rule(v, z, r):
+    """The observed speed and gap: ``(min(v, v_top), min(max(z, z_low), gap_range))``."""
+    return min(v, r.v_top), min(max(z, r.z_low), r.gap_range)
+
+
+@njit(cache=True)
+def _clip_many(a, out, flags):
+    for i in range(a.size):
+        out[i], flags[i] = clip_rule(a[i])
+
+
+@njit(cache=True)
+def _tracking_many(v, r, out):
+    for i in range(v.size):
+        out[i] = tracking_rule(v[i], r)
+
+
+@njit(cache=True)
+def _comfort_many(u, r, out):
+    for i in range(u.size):
+        out[i] = comfort_rule(u[i], r)
+
+
+@njit(cache=True)
+def _reward_many(v, u, r, out):
+    for i in range(v.size):
+        out[i] = reward_rule(v[i], u[i], r)
+
+
+@njit(cache=True)
+def _cost_many(z, r, out):
+    for i in range(z.size):
+        out[i] = cost_rule(z[i], r)
+
+
+@njit(cache=True)
+def _collision_many(z, out):
+    for i in range(z.size):
+        out[i] = collision_rule(z[i])
+
+
+@njit(cache=True)
+def _observe_many(v, z, v_lead, r, out):
+    for i in range(v.size):
+        v_obs, z_obs = observe_rule(v[i], z[i], r)
+        out[i, 0] = v_obs
+        out[i, 1] = z_obs
+        out[i, 2] = v_lead[i]
+
+
+_R = Rules(1.0, 1.0, 1.0, 1.0, 1.0, -1.0, 1.0)  # example constants, for the entry points
+_CLIP = entry_point(clip_rule, 1.0)
+_TRACKING = entry_point(tracking_rule, 1.0, _R)
+_COMFORT = entry_point(comfort_rule, 1.0, _R)
+_REWARD = entry_point(reward_rule, 1.0, 1.0, _R)
+_COST = entry_point(cost_rule, 1.0, _R)
+_COLLISION = entry_point(collision_rule, 1.0)
+_OBSERVE = entry_point(observe_rule, 1.0, 1.0, _R)
+
+
+def _flat(x: Any) -> np.ndarray:
+    """``x`` as a C-contiguous float64 array, flat (a view where it can be)."""
+    return np.ascontiguousarray(x, dtype=np.float64).reshape(-1)
+
+
+def _is_float(x: Any) -> bool:
+    return type(x) is float or type(x) is int
 
 
 def top_speed(params: ACCParams) -> float:
@@ -173,6 +299,7 @@ class ACCTask:
 
     Attributes:
         params: The ACC parameters.
+        rules: The constants of the compiled rules (:class:`Rules`).
         v_top: Bound of the observed speed, ``max(top_speed(params), vmax)`` [m/s].
         z_low: Lowest observed gap, ``-v_top dt`` [m].
         gap_range: Highest observed gap, :data:`GAP_RANGE` [m].
@@ -184,6 +311,7 @@ class ACCTask:
     """
 
     params: ACCParams
+    rules: Rules = dataclasses.field(init=False, repr=False)
     v_top: float = dataclasses.field(init=False)
     z_low: float = dataclasses.field(init=False)
     gap_range: float = dataclasses.field(init=False)
@@ -202,6 +330,19 @@ class ACCTask:
         }
         for name, value in derived.items():
             object.__setattr__(self, name, value)
+        object.__setattr__(
+            self,
+            "rules",
+            Rules(
+                vT=float(p.vT),
+                v_scale=derived["v_scale"],
+                u_scale=float(derived["u_scale"]),
+                a0=float(p.a0),
+                v_top=float(v_top),
+                z_low=float(derived["z_low"]),
+                gap_range=GAP_RANGE,
+            ),
+        )
 
     # ------------------------------------------------------------------ action
     def clip_action(self, a: Value) -> tuple[Value, bool | np.ndarray]:
@@ -211,25 +352,27 @@ class ACCTask:
             a: The action [-]; a NaN passes unflagged (the envs reject it before).
 
         Returns:
-            ``(min(max(a, -1), 1), a < -1 or a > 1)``.
+            ``(min(max(a, -1), 1), a < -1 or a > 1)`` (:func:`clip_rule`).
         """
-        clipped = (a < -1.0) | (a > 1.0)
-        if clipped is False:  # a float within the bounds (the common case): as it is
-            return a, clipped
-        xp = _Floats if type(a) is float else np
-        return xp.minimum(xp.maximum(a, -1.0), 1.0), clipped
+        if type(a) is float:
+            return _CLIP(a)
+        flat = _flat(a)
+        out, flags = np.empty_like(flat), np.empty(flat.size, dtype=bool)
+        _clip_many(flat, out, flags)
+        return out.reshape(np.shape(a)), flags.reshape(np.shape(a))
 
     # ------------------------------------------------------------------ reward
     def tracking_reward(self, v: Value) -> Value:
         """Speed tracking ``1 - min(1, ((v - vT) / v_scale)^2)`` in ``[0, 1]`` of a speed [m/s]."""
-        xp = _Floats if type(v) is float else np
-        e = (v - self.params.vT) / self.v_scale
-        return 1.0 - xp.minimum(1.0, e * e)
+        if _is_float(v):
+            return _TRACKING(v, self.rules)
+        return self._many(_tracking_many, v)
 
     def comfort_penalty(self, u: Value) -> Value:
         """Comfort term ``0.1 (u / u_scale)^2`` in ``[0, 0.1]`` of a force [N]."""
-        c = u / self.u_scale
-        return COMFORT_WEIGHT * c * c
+        if _is_float(u):
+            return _COMFORT(u, self.rules)
+        return self._many(_comfort_many, u)
 
     def reward(self, v: Value, u: Value) -> Value:
         """Reward of a step: ``tracking_reward(v) - comfort_penalty(u)``.
@@ -238,16 +381,32 @@ class ACCTask:
             v: Speed after the step [m/s].
             u: Force applied during the step [N].
         """
-        return self.tracking_reward(v) - self.comfort_penalty(u)
+        if _is_float(v) and _is_float(u):
+            return _REWARD(v, u, self.rules)
+        return self._many(_reward_many, v, u)
 
     # ------------------------------------------------------------------ safety
     def cost(self, z: Value) -> Value:
         """Cost of a step that ends with gap ``z`` [m]: 1.0 if ``z < a0``, else 0.0."""
-        return (z < self.params.a0) * 1.0
+        if _is_float(z):
+            return _COST(z, self.rules)
+        return self._many(_cost_many, z)
 
     def collision(self, z: Value) -> bool | np.ndarray:
         """Whether a gap ``z`` [m] is a collision, ``z <= 0``: the termination."""
-        return z <= 0.0
+        if _is_float(z):
+            return _COLLISION(z)
+        flat = _flat(z)
+        out = np.empty(flat.size, dtype=bool)
+        _collision_many(flat, out)
+        return out.reshape(np.shape(z))
+
+    def _many(self, loop: Any, *args: Any) -> np.ndarray:
+        """``loop`` (a compiled loop of a rule) over arrays of one shape, as float64."""
+        flat = [_flat(x) for x in args]
+        out = np.empty_like(flat[0])
+        loop(*flat, self.rules, out)
+        return out.reshape(np.shape(args[0]))
 
     # ------------------------------------------------------------------ observation
     def observation(self, v: Value, z: Value, v_lead: Value) -> np.ndarray:
@@ -261,16 +420,13 @@ class ACCTask:
         Returns:
             Shape ``(3,)`` for floats, ``(n, 3)`` for arrays of shape ``(n,)``.
         """
-        xp = _Floats if type(v) is float else np
-        v_obs = xp.minimum(v, self.v_top)
-        z_obs = xp.minimum(xp.maximum(z, self.z_low), self.gap_range)
-        if xp is _Floats:
+        if _is_float(v) and _is_float(z):
+            v_obs, z_obs = _OBSERVE(v, z, self.rules)
             return np.array([v_obs, z_obs, v_lead], dtype=np.float32)
-        obs = np.empty((*np.shape(v), 3), dtype=np.float32)
-        obs[..., 0] = v_obs
-        obs[..., 1] = z_obs
-        obs[..., 2] = v_lead
-        return obs
+        shape = np.shape(v)
+        obs = np.empty((int(np.prod(shape)), 3), dtype=np.float32)
+        _observe_many(_flat(v), _flat(z), _flat(v_lead), self.rules, obs)
+        return obs.reshape((*shape, 3))
 
     def observation_space(self) -> spaces.Box:
         """The observation box ``[0, z_low, 0] .. [v_top, gap_range, vmax]`` (float32)."""

@@ -17,6 +17,7 @@ computed once; one per environment and episode for random and callable profiles 
 from __future__ import annotations
 
 import copy
+import math
 from collections.abc import Sequence
 from typing import Any, ClassVar
 
@@ -24,11 +25,19 @@ import numpy as np
 from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
+from numba import njit, prange
 
-from ncbf_gym import dynamics
-from ncbf_gym.actions import batch_actions
+from ncbf_gym.actions import batch_actions, force_rule
+from ncbf_gym.core.model import CHUNK, THREADS_FROM, model_of, period
 from ncbf_gym.envs.acc import ACCEnv, _draw
-from ncbf_gym.envs.task import EPISODE_COST
+from ncbf_gym.envs.task import (
+    EPISODE_COST,
+    clip_rule,
+    collision_rule,
+    cost_rule,
+    observe_rule,
+    reward_rule,
+)
 from ncbf_gym.errors import ConfigError, InputError
 from ncbf_gym.lead import CallableLead, RandomLead, make_lead
 
@@ -45,6 +54,68 @@ AUTORESET_MODES = {
 }
 """The autoreset modes ``ACCVectorEnv`` supports, all of Gymnasium's, by name (their
 values ``"NextStep"``, ... and ``AutoresetMode`` members are accepted too)."""
+
+
+@njit(cache=True)
+def _step_range(lo, hi, a, resets, state, k, rows, lead_v, lead_d, limits, m, dt, rules, fm, out):
+    """One step of the environments ``lo:hi`` (see :func:`_step_all`); returns how many
+    of the stepped ones got a non-finite gap (a lead table with a non-finite distance)."""
+    u_mid, a_mid, gain = fm
+    length, max_steps = limits
+    v, z = state
+    v1, z1, vl1, k1, reward, cost, collision, truncated, clipped, u_out, t_out, obs = out
+    bad = 0
+    for i in range(lo, hi):
+        ai = a[i]
+        if not math.isfinite(ai):  # only an environment being reset may have one
+            ai = 0.0
+        ac, cl = clip_rule(ai)
+        u = force_rule(ac, u_mid, a_mid, gain)
+        ki = k[i]
+        row = rows[i]
+        vn, dist = period(v[i], u, dt, m)
+        zn = z[i] + lead_d[row, min(ki, length - 1)] - dist
+        kn = ki + 1
+        vln = lead_v[row, min(kn, length)]
+        v1[i], z1[i], vl1[i], k1[i] = vn, zn, vln, kn
+        v_obs, z_obs = observe_rule(vn, zn, rules)
+        obs[i, 0], obs[i, 1], obs[i, 2] = v_obs, z_obs, vln
+        if resets[i]:  # next-step autoreset: reset after this, its action unused
+            reward[i], cost[i], u_out[i], t_out[i] = 0.0, 0.0, 0.0, 0.0
+            collision[i], truncated[i], clipped[i] = False, False, False
+        else:
+            reward[i] = reward_rule(vn, u, rules)
+            cost[i] = cost_rule(zn, rules)
+            collision[i] = collision_rule(zn)
+            truncated[i] = max_steps > 0 and kn >= max_steps
+            u_out[i], t_out[i], clipped[i] = u, kn * dt, cl
+            if not math.isfinite(zn):
+                bad += 1
+    return bad
+
+
+@njit(cache=True)
+def _step_all(a, resets, state, k, rows, lead_v, lead_d, limits, m, dt, rules, fm, out):
+    """One step of every environment, one thread: the task's rules
+    (:mod:`ncbf_gym.envs.task`) and the exact flow (:func:`ncbf_gym.core.model.period`) of
+    each, into the arrays of ``out`` (``v1, z1, v_lead1, k1, reward, cost, collision,
+    truncated, action_clipped, u, t, obs``)."""
+    return _step_range(
+        0, a.size, a, resets, state, k, rows, lead_v, lead_d, limits, m, dt, rules, fm, out
+    )
+
+
+@njit(cache=True, parallel=True)
+def _step_all_threads(a, resets, state, k, rows, lead_v, lead_d, limits, m, dt, rules, fm, out):
+    """:func:`_step_all` on numba's threads, in chunks of ``CHUNK`` environments."""
+    n = a.size
+    bad = 0
+    for c in prange((n + CHUNK - 1) // CHUNK):
+        lo, hi = c * CHUNK, min(n, (c + 1) * CHUNK)
+        bad += _step_range(
+            lo, hi, a, resets, state, k, rows, lead_v, lead_d, limits, m, dt, rules, fm, out
+        )
+    return bad
 
 
 class ACCVectorEnv(VectorEnv):
@@ -136,6 +207,7 @@ class ACCVectorEnv(VectorEnv):
         self.observation_space = batch_space(first.observation_space, n)
         self.action_space = batch_space(first.action_space, n)
         self.force_map = first.force_map
+        self._model = model_of(self.params)
 
         # Lead profiles: deterministic ones share a table row, random ones get their own.
         self._leads = []
@@ -342,43 +414,54 @@ class ACCVectorEnv(VectorEnv):
                 "with reset(options={'reset_mask': mask}) before stepping"
             )
         resets = self._autoreset
-        bad = ~np.isfinite(a) & ~resets
-        if np.any(bad):
+        bad = None if np.isfinite(a).all() else ~np.isfinite(a) & ~resets
+        if bad is not None and bad.any():
             idx = np.flatnonzero(bad)[:5].tolist()
             raise InputError(
                 f"actions of environments {idx} are not finite ({a[idx].tolist()}): expected "
                 "numbers in [-1, 1]"
             )
-        a, clipped = self.task.clip_action(a)
-        p = self.params
-        u = self.force_map.force(a)  # [N]
-        k = self._k
-        if self.max_episode_steps is None and int(k.max()) + 1 > self._length:
+        if self.max_episode_steps is None and int(self._k.max()) + 1 > self._length:
             self._grow()
-        k_lead = np.minimum(k, self._length - 1)
-        lead_d = self._lead_d[self._rows, k_lead]
-        v1, z1, _ = dynamics.step(self._v, self._z, self._vl, u, p, lead_distance=lead_d)
-        k1 = k + 1
-        vl1 = self._lead_v[self._rows, np.minimum(k1, self._length)]
-        task = self.task
-        reward = task.reward(v1, u)
-        collision = task.collision(z1)
-        if self.max_episode_steps is None:
-            truncated = np.zeros(n, dtype=bool)
-        else:
-            truncated = k1 >= self.max_episode_steps
+        p = self.params
+        v1, z1, vl1 = np.empty(n), np.empty(n), np.empty(n)
+        k1 = np.empty(n, dtype=np.int64)
+        reward, cost, u, t = np.empty(n), np.empty(n), np.empty(n), np.empty(n)
+        collision = np.empty(n, dtype=bool)
+        truncated = np.empty(n, dtype=bool)
+        clipped = np.empty(n, dtype=bool)
+        obs = np.empty((n, 3), dtype=np.float32)
+        out = (v1, z1, vl1, k1, reward, cost, collision, truncated, clipped, u, t, obs)
+        step = _step_all_threads if n >= THREADS_FROM else _step_all
+        limits = (self._length, -1 if self.max_episode_steps is None else self.max_episode_steps)
+        bad = step(
+            a,
+            resets,
+            (self._v, self._z),
+            self._k,
+            self._rows,
+            self._lead_v,
+            self._lead_d,
+            limits,
+            self._model,
+            p.dt,
+            self.task.rules,
+            self.force_map.consts,
+            out,
+        )
+        if bad:
+            idx = np.flatnonzero(~np.isfinite(z1) & ~resets)[:5].tolist()
+            raise InputError(
+                f"the gaps of environments {idx} are not finite after the step: a lead "
+                "profile gave a non-finite distance"
+            )
         self._v, self._z, self._vl, self._k = v1, z1, vl1, k1
         self._end_gaps = z1.copy()
-        cost = task.cost(z1)
-        t = k1 * p.dt
         if np.any(resets):
             # Next-step autoreset: these environments start over; their action is unused.
             idx = np.flatnonzero(resets)
             self._reset_envs(idx, [None] * idx.size, {})
-            for arr in (reward, cost, u, t):
-                arr[idx] = 0.0
-            for arr in (collision, truncated, clipped):
-                arr[idx] = False
+            obs[idx] = self.task.observation(self._v[idx], self._z[idx], self._vl[idx])
         info: dict[str, Any] = {"t": t, "_t": np.ones(n, dtype=bool)}
         stepped = ~resets
         self._episode_cost += cost
@@ -402,7 +485,8 @@ class ACCVectorEnv(VectorEnv):
             t_now = t.copy()  # [s] the reset ones' time is 0, as their reset info's
             t_now[idx] = 0.0
             info["t"], info["_t"] = t_now, np.ones(n, dtype=bool)
-        return self._obs(), reward, collision, truncated, info
+            obs = self._obs()
+        return obs, reward, collision, truncated, info
 
     def render(self) -> tuple[np.ndarray, ...] | None:
         """One RGB image per environment (``render_mode="rgb_array"``), as ``ACCEnv``."""

@@ -34,6 +34,7 @@ from collections.abc import Mapping
 from typing import Any, NamedTuple
 
 import numpy as np
+from numba import njit
 
 from ncbf_gym.errors import ConfigError, MissingRecordError
 
@@ -535,6 +536,46 @@ class EpisodeTotals:
         return out
 
 
+@njit(cache=True)
+def _add_totals(
+    every,
+    where,
+    intervened,
+    feasible,
+    fallback,
+    relaxed,
+    failed,
+    no_failures,
+    abs_corr,
+    gap,
+    a0,
+    totals,
+):
+    """One step into the totals arrays (:class:`VectorTotals`) of the environments of
+    ``where`` (all when ``every``), the rules of :meth:`EpisodeTotals.add`."""
+    steps, interventions, infeasible, fallbacks, relaxed_t, failures = totals[:6]
+    sum_abs, max_abs, violations, collision, min_gap = totals[6:]
+    for i in range(steps.size):
+        if not every and not where[i]:
+            continue
+        steps[i] += 1
+        interventions[i] += intervened[i]
+        infeasible[i] += not feasible[i]
+        fallbacks[i] += fallback[i]
+        relaxed_t[i] += relaxed[i]
+        if not no_failures:
+            failures[i] += failed[i]
+        sum_abs[i] += abs_corr[i]
+        if abs_corr[i] > max_abs[i]:
+            max_abs[i] = abs_corr[i]
+        if gap[i] < a0:
+            violations[i] += 1
+        if gap[i] <= 0.0:
+            collision[i] = True
+        if gap[i] < min_gap[i]:
+            min_gap[i] = gap[i]
+
+
 class VectorTotals:
     """The running episode totals of ``n`` environments, as arrays of shape ``(n,)``.
 
@@ -559,11 +600,7 @@ class VectorTotals:
         self.violations = np.zeros(n, dtype=np.int64)
         self.collision = np.zeros(n, dtype=bool)
         self.min_gap = np.full(n, math.inf)  # [m]
-
-    def restart(self, idx: np.ndarray | slice, gap: np.ndarray | float) -> None:
-        """Start new episodes in the environments ``idx`` (a mask, indices or a slice),
-        whose first states have the gaps ``gap`` [m]."""
-        for counts in (
+        self._arrays = (
             self.steps,
             self.interventions,
             self.infeasible,
@@ -573,7 +610,14 @@ class VectorTotals:
             self.sum_abs,
             self.max_abs,
             self.violations,
-        ):
+            self.collision,
+            self.min_gap,
+        )
+
+    def restart(self, idx: np.ndarray | slice, gap: np.ndarray | float) -> None:
+        """Start new episodes in the environments ``idx`` (a mask, indices or a slice),
+        whose first states have the gaps ``gap`` [m]."""
+        for counts in self._arrays[:9]:  # the counts and sums, steps to violations
             counts[idx] = 0
         self.collision[idx] = False
         self.min_gap[idx] = gap
@@ -599,18 +643,21 @@ class VectorTotals:
             gap: The gaps ``z`` after the step [m].
             where: Boolean mask of the environments that stepped, or ``True`` for all.
         """
-        np.add(self.steps, 1, out=self.steps, where=where)
-        np.add(self.interventions, intervened, out=self.interventions, where=where)
-        np.add(self.infeasible, ~feasible, out=self.infeasible, where=where)
-        np.add(self.fallbacks, fallback, out=self.fallbacks, where=where)
-        np.add(self.relaxed, relaxed, out=self.relaxed, where=where)
-        if failed is not None:
-            np.add(self.solver_failures, failed, out=self.solver_failures, where=where)
-        np.add(self.sum_abs, abs_correction, out=self.sum_abs, where=where)
-        np.maximum(self.max_abs, abs_correction, out=self.max_abs, where=where)
-        np.add(self.violations, gap < self.a0, out=self.violations, where=where)
-        np.logical_or(self.collision, gap <= 0.0, out=self.collision, where=where)
-        np.minimum(self.min_gap, gap, out=self.min_gap, where=where)
+        n = self.steps.size
+        every = where is True
+        mask = np.ones(1, dtype=bool) if every else np.asarray(where, dtype=bool)
+        no_failures = failed is None
+        _add_totals(
+            every,
+            mask,
+            *(np.broadcast_to(x, (n,)) for x in (intervened, feasible, fallback, relaxed)),
+            np.zeros(1, dtype=bool) if no_failures else np.asarray(failed, dtype=bool),
+            no_failures,
+            np.broadcast_to(np.asarray(abs_correction, dtype=np.float64), (n,)),
+            np.broadcast_to(np.asarray(gap, dtype=np.float64), (n,)),
+            self.a0,
+            self._arrays,
+        )
 
     def as_dict(self) -> dict[str, np.ndarray]:
         """The totals as a dict of :data:`EPISODE_KEYS`, new arrays (an environment that

@@ -32,11 +32,12 @@ from typing import Any
 
 import numpy as np
 
+from ncbf_gym._compiled import entry_point
 from ncbf_gym._validate import broadcast, choice, finite_array, nonnegative_array
+from ncbf_gym.actions import ForceMap
 from ncbf_gym.core import qp as kernel
 from ncbf_gym.core.barriers import BARRIERS, GUARDS, get_barrier, get_guard
 from ncbf_gym.core.barriers.sampled import SAMPLED
-from ncbf_gym.core.compiled import entry_point
 from ncbf_gym.core.model import THREADS_FROM, model_of, valid_states
 from ncbf_gym.dynamics import resistance
 from ncbf_gym.errors import ConfigError, SolverError
@@ -48,6 +49,7 @@ from ncbf_gym.filter.backends import (
     make_backend,
     timed_solve,
 )
+from ncbf_gym.filter.batch import Certified, certify_actions
 from ncbf_gym.filter.presets import UNSET, preset_arguments
 from ncbf_gym.params import ACCParams
 
@@ -348,6 +350,39 @@ class SafetyFilter:
         its name in :data:`~ncbf_gym.filter.record.ACTIVE_NAMES`).
         """
         return None if self.backend is not None else (self._solve_one, self._args)
+
+    def certify_actions(
+        self,
+        actions: np.ndarray,
+        resets: np.ndarray,
+        force_map: ForceMap,
+        states: tuple[np.ndarray, np.ndarray, np.ndarray],
+        status_codes: tuple[int, int],
+    ) -> Certified | None:
+        """Certify the actions of a batch of environments in one compiled pass
+        (:func:`ncbf_gym.filter.batch.certify_actions`; the analytic solver only).
+
+        Args:
+            actions: ``(n,)`` float64 actions, finite where ``resets`` is False.
+            resets: ``(n,)`` bool: environments whose action is ignored.
+            force_map: The map of the action box onto forces.
+            states: ``(v, z, v_lead)`` [m/s, m, m/s], flat float64 arrays of ``n``.
+            status_codes: The record's codes of a feasible and of an infeasible QP.
+
+        Returns:
+            The record's arrays, or ``None`` when a state is not valid (``certify`` says
+            which).
+
+        Raises:
+            ConfigError: The filter has a numeric backend.
+        """
+        if self.backend is not None:
+            raise ConfigError("certify_actions needs the analytic solver (solver='analytic')")
+        consts = (INTERVENTION_TOL, *status_codes)
+        box = (force_map.low, force_map.high)
+        return certify_actions(
+            self._kernels.solve, self._args, actions, resets, box, force_map.consts, states, consts
+        )
 
     def problem(self, v, z, v_lead, u_ref) -> Problem:
         """The QPs of the states: the rows the numeric backends receive (scaled units).

@@ -1,0 +1,175 @@
+"""A batch of policy actions certified in one compiled pass (the vector wrapper's step).
+
+For ``n`` environments, :func:`certify_actions` does per environment what
+:class:`~ncbf_gym.wrappers.VectorSafetyFilterWrapper` does to its actions: clip the action
+to the action box, map it to a force (:func:`~ncbf_gym.actions.force_rule`), certify that
+force with the filter's exact solver (the compiled ``solve`` of its (barrier, guard) pair,
+:func:`ncbf_gym.core.qp.kernels`), map the safe force back to an action
+(:func:`~ncbf_gym.actions.clipped_action_rule`, or the action itself where the force is
+unchanged) and write every value of the safety record into three arrays, with no numpy
+pass per value. The numbers are those of ``SafetyFilter.certify`` on the same forces
+(``tests/test_vector.py`` compares the vector wrapper with ``SyncVectorEnv`` of scalar
+wrappers bit for bit).
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+from typing import Any, NamedTuple
+
+import numpy as np
+from numba import njit, prange
+
+from ncbf_gym.actions import clipped_action_rule, force_rule
+from ncbf_gym.core.model import CHUNK, THREADS_FROM
+
+__all__ = ["F_ROWS", "B_ROWS", "I_ROWS", "Certified", "certify_actions"]
+
+F_ROWS = (
+    "action_raw",
+    "u_nominal",
+    "u_safe",
+    "action_safe",
+    "correction",
+    "relaxation",
+    "barrier",
+    "guard",
+    "slack",
+    "abs_correction",
+)
+"""The rows of :attr:`Certified.f` (float64; forces in N, actions in [-])."""
+B_ROWS = ("clipped", "intervened", "feasible", "fallback", "relaxed")
+"""The rows of :attr:`Certified.b` (bool)."""
+I_ROWS = ("active", "status")
+"""The rows of :attr:`Certified.i` (int64 codes)."""
+
+
+class Certified(NamedTuple):
+    """The arrays of one batch: each row a fresh array of ``n`` values.
+
+    Attributes:
+        f: ``(len(F_ROWS), n)`` float64, the rows :data:`F_ROWS`.
+        b: ``(len(B_ROWS), n)`` bool, the rows :data:`B_ROWS`.
+        i: ``(len(I_ROWS), n)`` int64, the rows :data:`I_ROWS`.
+    """
+
+    f: np.ndarray
+    b: np.ndarray
+    i: np.ndarray
+
+
+@functools.cache
+def _loops(solve: Any) -> tuple[Any, Any]:
+    """The one-thread and the threaded loop around ``solve`` (compiled once per process
+    and (barrier, guard) pair, as the loops of :func:`ncbf_gym.core.qp.kernels`)."""
+
+    @njit
+    def certify_range(
+        lo_i, hi_i, a_in, resets, box, fm, v, z, v_lead, kb, kg, spec, m, consts, f, b, out_i
+    ):
+        lo, hi = box
+        u_mid, a_mid, gain = fm
+        tol, optimal, infeasible = consts
+        invalid = 0
+        for i in range(lo_i, hi_i):
+            a = 0.0 if resets[i] else a_in[i]  # an ignored action; keeps the input finite
+            vi, zi, wi = v[i], z[i], v_lead[i]
+            if not (vi >= 0.0 and wi >= 0.0 and math.isfinite(vi + zi + wi)):
+                invalid += 1
+                continue
+            clipped = a < lo or a > hi
+            a_box = min(max(a, lo), hi)
+            u_nom = force_rule(a_box, u_mid, a_mid, gain)
+            u, feasible, slack, h_b, h_g, code, relaxation = solve(
+                kb, kg, spec, m, vi, zi, wi, u_nom
+            )
+            if u == u_nom:
+                a_safe = a_box
+            else:
+                a_safe = clipped_action_rule(u, u_mid, a_mid, gain, lo, hi)
+            correction = u - u_nom
+            f[0, i], f[1, i], f[2, i], f[3, i] = a, u_nom, u, a_safe
+            f[4, i], f[5, i], f[6, i], f[7, i] = correction, relaxation, h_b, h_g
+            f[8, i], f[9, i] = slack, abs(correction)
+            b[0, i], b[1, i], b[2, i] = clipped, abs(correction) > tol, feasible
+            b[3, i], b[4, i] = not feasible, relaxation > 0.0
+            out_i[0, i] = code
+            out_i[1, i] = optimal if feasible else infeasible
+        return invalid
+
+    @njit
+    def certify_all(a_in, resets, box, fm, v, z, v_lead, kb, kg, spec, m, consts, f, b, out_i):
+        n = a_in.size
+        return certify_range(
+            0, n, a_in, resets, box, fm, v, z, v_lead, kb, kg, spec, m, consts, f, b, out_i
+        )
+
+    @njit(parallel=True)
+    def certify_threads(a_in, resets, box, fm, v, z, v_lead, kb, kg, spec, m, consts, f, b, out_i):
+        n = a_in.size
+        invalid = 0
+        for c in prange((n + CHUNK - 1) // CHUNK):
+            lo_i, hi_i = c * CHUNK, min(n, (c + 1) * CHUNK)
+            invalid += certify_range(
+                lo_i,
+                hi_i,
+                a_in,
+                resets,
+                box,
+                fm,
+                v,
+                z,
+                v_lead,
+                kb,
+                kg,
+                spec,
+                m,
+                consts,
+                f,
+                b,
+                out_i,
+            )
+        return invalid
+
+    return certify_all, certify_threads
+
+
+def certify_actions(
+    solve: Any,
+    args: tuple,
+    actions: np.ndarray,
+    resets: np.ndarray,
+    box: tuple[float, float],
+    force_consts: tuple[float, float, float],
+    states: tuple[np.ndarray, np.ndarray, np.ndarray],
+    consts: tuple[float, int, int],
+) -> Certified | None:
+    """Certify the actions of ``n`` environments in one compiled pass.
+
+    Args:
+        solve: The compiled one-state solver of a filter (``SafetyFilter.compiled_solver()``
+            gives it with ``args``).
+        args: Its bound arguments.
+        actions: ``(n,)`` float64 actions, finite where ``resets`` is False.
+        resets: ``(n,)`` bool: environments whose action is ignored (certified as 0).
+        box: The action box ``(low, high)`` [-].
+        force_consts: ``ForceMap.consts`` of the box's force map.
+        states: ``(v, z, v_lead)`` [m/s, m, m/s], flat float64 arrays of ``n``.
+        consts: ``(intervention tolerance [N], the status code of a feasible QP, that of
+            an infeasible one)``.
+
+    Returns:
+        The :class:`Certified` arrays, or ``None`` when some state is not valid (a
+        negative or non-finite speed, a non-finite gap): ``SafetyFilter.certify`` then
+        says which.
+    """
+    n = actions.size
+    f = np.empty((len(F_ROWS), n))
+    b = np.empty((len(B_ROWS), n), dtype=bool)
+    out_i = np.empty((len(I_ROWS), n), dtype=np.int64)
+    certify_all, certify_threads = _loops(solve)
+    loop = certify_threads if n >= THREADS_FROM else certify_all
+    v, z, v_lead = states
+    invalid = loop(actions, resets, box, force_consts, v, z, v_lead, *args, consts, f, b, out_i)
+    return None if invalid else Certified(f, b, out_i)
