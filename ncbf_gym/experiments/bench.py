@@ -159,12 +159,15 @@ def _rate_of(seconds_per_unit: dict[str, float]) -> dict[str, float]:
 
 
 def _interleaved(measure: dict[str, Callable[[], float]], repeats: int) -> dict[str, list[float]]:
-    """``repeats`` samples of each measurement, taken in turns (a, b, a, b, ...), so that
-    the figures a ratio compares see the same state of a shared machine."""
+    """``repeats`` samples of each measurement, taken in turns, so that the figures a ratio
+    compares see the same state of a shared machine; every other turn runs in the reverse
+    order (a, b, b, a, a, b, ...), so that a machine that speeds up or slows down within a
+    turn favours neither side."""
     samples: dict[str, list[float]] = {key: [] for key in measure}
-    for _ in range(repeats):
-        for key, fn in measure.items():
-            samples[key].append(fn())
+    keys = list(measure)
+    for turn in range(repeats):
+        for key in keys if turn % 2 == 0 else keys[::-1]:
+            samples[key].append(measure[key]())
     return samples
 
 
