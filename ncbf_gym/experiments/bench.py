@@ -200,7 +200,8 @@ def _states(n: int, seed: int = 0) -> np.ndarray:
 
 # ---------------------------------------------------------------------- backends
 def bench_backends(cfg: BenchConfig) -> dict[str, dict[str, Any]]:
-    """Latency, error and failures of every backend on the same states (NCBF + guard)."""
+    """Latency, error and failures of every backend on the same states (the default filter
+    with the CLF)."""
 
     states = [tuple(map(float, row)) for row in _states(cfg.states)]
     exact_filter = SafetyFilter(clf=True)
@@ -597,7 +598,7 @@ def markdown(result: dict) -> str:
         f"took {result['seconds']:.0f} s of wall time. The measurements a goal compares ran "
         "in turns; a goal's ratio is the median of the ratios of the samples of each turn.",
         "",
-        "## Filter backends (NCBF + braking guard + CLF, one state per call)",
+        "## Filter backends (the default filter with the CLF, one state per call)",
         "",
         f"{result['backends'][next(iter(result['backends']))]['states']} random states "
         "(some infeasible); error against the exact analytic solution.",
