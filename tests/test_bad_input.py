@@ -136,6 +136,20 @@ def test_vector_wrapper_rejects_bad_actions(actions, needle):
     _raises(InputError, lambda: venv.step(actions), needle)
 
 
+@pytest.mark.parametrize(
+    ("field", "value", "needle"),
+    [("_z", NAN, "z must be finite"), ("_v", -1.0, "v must be >= 0"), ("_vl", INF, "v_lead must")],
+)
+@pytest.mark.parametrize("n", [3, 4096])  # the one-thread and the threaded batch loop
+def test_vector_wrapper_names_a_bad_state(field, value, needle, n):
+    """A vector env whose state is not valid (here one put there by hand) gets the
+    certify error naming the argument, from the batched path as from the scalar one."""
+    venv = VectorSafetyFilterWrapper(ACCVectorEnv(n))
+    venv.reset(seed=0)
+    getattr(venv.unwrapped, field)[1] = value
+    _raises(InputError, lambda: venv.step(np.zeros((n, 1))), needle)
+
+
 @pytest.mark.parametrize("action", [None, np.array([INF]), np.zeros(3), {"a": 1}])
 def test_wrapper_rejects_bad_actions(action):
     env = SafetyFilterWrapper(ACCEnv())
