@@ -24,6 +24,7 @@ __all__ = [
     "force_rule",
     "action_rule",
     "clipped_action_rule",
+    "box_rule",
     "batch_actions",
     "scalar_action",
 ]
@@ -43,9 +44,15 @@ def action_rule(u, u_mid, a_mid, gain):
 
 
 @njit(cache=True)
+def box_rule(a, low, high):
+    """The action ``a`` [-] clipped to the box ``[low, high]``: ``min(max(a, low), high)``."""
+    return min(max(a, low), high)
+
+
+@njit(cache=True)
 def clipped_action_rule(u, u_mid, a_mid, gain, low, high):
-    """:func:`action_rule` clipped to ``[low, high]``: ``min(max(a, low), high)``."""
-    return min(max(action_rule(u, u_mid, a_mid, gain), low), high)
+    """:func:`action_rule` clipped to ``[low, high]`` (:func:`box_rule`)."""
+    return box_rule(action_rule(u, u_mid, a_mid, gain), low, high)
 
 
 @njit(cache=True)

@@ -21,7 +21,7 @@ from typing import Any, NamedTuple
 import numpy as np
 from numba import njit, prange
 
-from ncbf_gym.actions import clipped_action_rule, force_rule
+from ncbf_gym.actions import box_rule, clipped_action_rule, force_rule
 from ncbf_gym.core.model import CHUNK, THREADS_FROM
 
 __all__ = ["F_ROWS", "B_ROWS", "I_ROWS", "Certified", "certify_actions"]
@@ -79,7 +79,7 @@ def _loops(solve: Any) -> tuple[Any, Any]:
                 invalid += 1
                 continue
             clipped = a < lo or a > hi
-            a_box = min(max(a, lo), hi)
+            a_box = box_rule(a, lo, hi)
             u_nom = force_rule(a_box, u_mid, a_mid, gain)
             u, feasible, slack, h_b, h_g, code, relaxation = solve(
                 kb, kg, spec, m, vi, zi, wi, u_nom
