@@ -10,6 +10,7 @@ import os
 import subprocess
 import sys
 from pathlib import Path
+from typing import Any
 
 import pytest
 
@@ -83,7 +84,19 @@ CASES = [
 ]
 
 
-@pytest.mark.parametrize(("missing", "argv", "extra", "named"), CASES)
+def _cases() -> list[Any]:
+    """:data:`CASES`, the first of each (command, extra) in the quick suite and the others
+    (the same message path, another missing module) with the slow tests."""
+    seen: set[tuple[str, str]] = set()
+    out = []
+    for case in CASES:
+        key = (case[1][0], case[2])
+        out.append(case if key not in seen else pytest.param(*case, marks=pytest.mark.slow))
+        seen.add(key)
+    return out
+
+
+@pytest.mark.parametrize(("missing", "argv", "extra", "named"), _cases())
 def test_a_missing_extra_is_one_line_naming_it(tmp_path, missing, argv, extra, named):
     out = tmp_path / ("episode.gif" if argv[0] == "record" else "out")
     proc = run_without(missing, "-q", *argv, "--out", str(out))

@@ -15,6 +15,7 @@ import subprocess
 import sys
 import time
 from pathlib import Path
+from typing import Any
 
 import pytest
 import yaml
@@ -57,7 +58,19 @@ def _interrupt(proc: subprocess.Popen, err: Path, started: str, sig: int) -> tup
     return code, err.read_text()[before:]
 
 
-@pytest.mark.parametrize(("sig", "code"), [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
+SIGNALS = [(signal.SIGINT, 130), (signal.SIGTERM, 143)]
+"""The two signals and their exit codes; each command runs one of them in the quick suite
+and the other with the slow tests."""
+
+
+def _signals(quick: int) -> list[Any]:
+    return [
+        case if i == quick else pytest.param(*case, marks=pytest.mark.slow)
+        for i, case in enumerate(SIGNALS)
+    ]
+
+
+@pytest.mark.parametrize(("sig", "code"), _signals(quick=0))
 def test_benchmark_interrupted_leaves_nothing(tmp_path, sig, code):
     out = tmp_path / "bench"
     argv = ["benchmark", "--quick", "--seeds", "20", "--workers", "2", "--out", str(out)]
@@ -93,7 +106,7 @@ def _ppo_config(tmp_path: Path) -> Path:
     return path
 
 
-@pytest.mark.parametrize(("sig", "code"), [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
+@pytest.mark.parametrize(("sig", "code"), _signals(quick=1))
 def test_train_interrupted_leaves_nothing(tmp_path, sig, code):
     pytest.importorskip("stable_baselines3")
     out = tmp_path / "used"

@@ -44,7 +44,13 @@ CONFIGS = list(
 )
 NUMERIC = ["proxsuite", *sorted(qpsolvers.available_solvers)]
 """The filter's numeric backends: proxsuite and every installed qpsolvers solver."""
-BACKENDS = ["analytic", *NUMERIC]
+SLOW_BACKENDS = {"qpax"}
+"""Backends whose property test runs with the slow tests (qpax compiles a JAX program
+per batch shape: about a minute for its 25 examples)."""
+BACKENDS = [
+    pytest.param(name, marks=pytest.mark.slow) if name in SLOW_BACKENDS else name
+    for name in ["analytic", *NUMERIC]
+]
 ROW_TOL = 1e-9
 """Tolerance of the analytic input on a row [m/s^2] (the clamp is exact; u = a M rounds)."""
 A_TOL = 1e-11
