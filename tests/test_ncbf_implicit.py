@@ -89,6 +89,34 @@ def test_the_three_cases_occur_in_the_test_box():
     assert root is not None and U_LO < root < U_HI
 
 
+def test_the_row_is_computed_only_where_it_can_bind():
+    """The default filter solves the QP without the implicit row first and keeps that
+    solution ``u_free`` where the row holds at it (docs/design.md, "The row computed only
+    where it can bind"). Against the independent row of :func:`reference_row`:
+    ``u_free`` is the guard preset's input (the same QP without the barrier); where the
+    reference row holds at ``u_free`` the filter returns ``u_free`` itself, and elsewhere
+    (a feasible QP, the row not relaxed) ``min(u_free, u*)`` with ``u*`` the reference
+    bound. Both cases occur (states near the lead's speed; references at full throttle or
+    uniform)."""
+    rng = np.random.default_rng(7)
+    default, free = SafetyFilter(params=P), SafetyFilter.from_preset("guard", params=P)
+    kept = bound = 0
+    for _ in range(120):
+        v, z = rng.uniform(0.5, 20.0), rng.uniform(10.0, 40.0)
+        w = max(0.0, v + rng.uniform(-3.0, 3.0))  # a lead near the ego's speed
+        u_ref = U_HI if rng.random() < 0.5 else rng.uniform(U_LO, U_HI)
+        got, u_free = default.certify(v, z, w, u_ref), free.certify(v, z, w, u_ref).u
+        margin = reference_row(u_free, v, z, w)
+        if z > P.a0 and margin > 1e-9 and got.feasible:  # holds at the solution without it
+            assert got.u == u_free, (v, z, w, u_ref)
+            kept += 1
+        elif z > P.a0 and margin < -1e-9 and got.feasible and got.relaxation == 0.0:
+            expected = reference_bound(v, z, w)
+            assert got.u == pytest.approx(min(u_free, expected), abs=1e-3), (v, z, w, u_ref)
+            bound += 1
+    assert kept >= 40 and bound >= 8, (kept, bound)
+
+
 def closed_loop(barrier: str, steps: int = 40, z0: float = 11.7):
     """Full throttle asked from rest ``z0`` [m] behind a stopped lead, through
     ``barrier`` soft below the sampled guard; returns speeds [m/s] and forces [N]."""

@@ -348,21 +348,45 @@ class Kernels(NamedTuple):
     rows_many: Any
 
 
+_VACUOUS = (0.0, 0.0, 0.0)
+"""A barrier row ``0 a + 0 >= 0`` that every input meets (``h = 0``)."""
+
+
 @functools.cache
-def kernels(barrier_lie: Any, guard_lie: Any) -> Kernels:
+def kernels(barrier_lie: Any, guard_lie: Any, barrier_holds: Any = None) -> Kernels:
     """The compiled paths of the barrier and guard whose ``lie`` functions are given.
 
     Every formula is in the cached kernels above and in the two ``lie`` functions; these
     are the thin loops that call them, specialised to the pair (numba's cache cannot
     keep functions that take other compiled functions as arguments, so they are compiled
     once per process and pair, in a fraction of a second).
-    """
 
-    @njit
-    def solve(kb, kg, spec, m, v, z, v_lead, u_ref):
-        bar = barrier_lie(v, z, v_lead, m, kb)
-        grd = guard_lie(v, z, v_lead, m, kg)
-        return solve_rows(rows(spec, m, v, z, v_lead, u_ref, bar, grd), spec, m, u_ref)
+    With the barrier's ``holds`` (:class:`~ncbf_gym.core.barriers.base.Barrier`), ``solve``
+    first solves the QP without the barrier row and keeps that solution where the row
+    holds at it and bounds the input from above; only elsewhere is the row (``lie``)
+    computed. Where the row holds at the solution without it, that solution is also the
+    solution with it (docs/design.md, "The row computed only where it can bind").
+    """
+    if barrier_holds is None:
+
+        @njit
+        def solve(kb, kg, spec, m, v, z, v_lead, u_ref):
+            bar = barrier_lie(v, z, v_lead, m, kb)
+            grd = guard_lie(v, z, v_lead, m, kg)
+            return solve_rows(rows(spec, m, v, z, v_lead, u_ref, bar, grd), spec, m, u_ref)
+
+    else:
+
+        @njit
+        def solve(kb, kg, spec, m, v, z, v_lead, u_ref):
+            grd = guard_lie(v, z, v_lead, m, kg)
+            free = solve_rows(rows(spec, m, v, z, v_lead, u_ref, _VACUOUS, grd), spec, m, u_ref)
+            if free[1]:
+                h, ok = barrier_holds(v, z, v_lead, m, kb, free[0])
+                if ok:
+                    return free[0], free[1], free[2], h, free[4], free[5], free[6]
+            bar = barrier_lie(v, z, v_lead, m, kb)
+            return solve_rows(rows(spec, m, v, z, v_lead, u_ref, bar, grd), spec, m, u_ref)
 
     @njit
     def solve_many(kb, kg, spec, m, v, z, v_lead, u_ref, out_f, out_code):

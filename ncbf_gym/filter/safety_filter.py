@@ -271,7 +271,7 @@ class SafetyFilter:
         spec = kernel.Spec(
             gain_b, gain_g, bar.row, self.guard is not None, self.clf, self.speed_rows, soft
         )
-        self._kernels = kernel.kernels(bar.lie, guard.lie)
+        self._kernels = kernel.kernels(bar.lie, guard.lie, bar.holds)
         self._args = (kb, kg, spec, model_of(p))
         self._solve_one = entry_point(self._kernels.solve, *self._args, 1.0, 1.0, 1.0, 1.0)
         self._scalar_solve = _scalar_solver(self._solve_one, self._args)

@@ -56,6 +56,12 @@ class Barrier:
             its whole safe set ``h >= 0`` (proved in docs/design.md). The QP then makes
             the guard, the input limits and the upper speed limit its hard part, and the
             barrier row and the lower speed limit soft, with strict priority.
+        holds: Optional, for a barrier whose row is costly (a root to find): compiled
+            ``holds(v, z, v_lead, m, k, u) -> (h, ok)``, the barrier's value and whether
+            the row, at this state, bounds the input from above and holds at the input
+            ``u`` [N]. The solver then first solves the QP without the barrier's row and
+            keeps that solution where ``ok`` is True at it; only elsewhere does it call
+            :attr:`lie` (docs/design.md, "The row computed only where it can bind").
     """
 
     name: str
@@ -66,6 +72,7 @@ class Barrier:
     row: bool = True
     doc: str = ""
     always_feasible: bool = False
+    holds: Any = None
 
     def configure(
         self, params: ACCParams, options: Mapping[str, Any] | None = None

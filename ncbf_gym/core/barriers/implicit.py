@@ -46,7 +46,7 @@ from ncbf_gym.core.barriers.base import Barrier, register
 from ncbf_gym.core.barriers.sampled import FLOOR
 from ncbf_gym.core.model import period
 
-__all__ = ["NCBF_IMPLICIT", "row_at_next", "max_accel", "lie"]
+__all__ = ["NCBF_IMPLICIT", "row_at_next", "max_accel", "lie", "holds"]
 
 _TOL = 1e-9
 """Bracket width [m/s^2] at which the root of the row is accepted."""
@@ -114,6 +114,18 @@ def lie(v, z, v_lead, m, k):
     return big_theta, max_accel(v, z, v_lead, m, k[0], k[1]), -1.0 / m.M
 
 
+@njit(cache=True)
+def holds(v, z, v_lead, m, k, u):
+    """``(Theta [-], ok)``: ``ok`` when the row bounds the input from above here (``z >
+    a0``) and holds at the input ``u`` [N], ``G(x1(u), u) >= 0``: then every QP solution
+    at or below ``u`` meets it, and the bound ``a_imp`` is not needed (one evaluation of
+    ``G`` instead of the root's five to twenty)."""
+    big_theta = ncbf.gradient(v, z, m)[0]
+    if z - m.a0 <= 0.0:
+        return big_theta, False
+    return big_theta, row_at_next(u, v, z, v_lead, m, k[0], k[1]) >= 0.0
+
+
 NCBF_IMPLICIT = register(
     Barrier(
         name="ncbf_implicit",
@@ -122,5 +134,6 @@ NCBF_IMPLICIT = register(
         pack=lambda params, opts: (params.K, params.dt),
         gain=lambda params, opts: 0.0,
         doc="the paper's NCBF row, held at the end of the sample (stable near rest)",
+        holds=holds,
     )
 )
