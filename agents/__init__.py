@@ -1,15 +1,15 @@
 """Policies for the ACC environments: one protocol (:mod:`ncbf_gym.agents.base`), several agents.
 
-============== =================================================== ===============================
-name           agent                                               module
-============== =================================================== ===============================
-``idm``        Intelligent Driver Model (highway-env's constants)  :mod:`ncbf_gym.agents.idm`
-``random``     uniform random actions in ``[-1, 1]``                :mod:`ncbf_gym.agents.random`
-``constant``   a fixed action (``action=...``)                     :mod:`ncbf_gym.agents.constant`
-``full_throttle`` action 1 (``ca M g``) on every step              :mod:`ncbf_gym.agents.constant`
-``paper_qp``   the paper's NCBF-CLF-QP controller                  :mod:`ncbf_gym.agents.paper_qp`
-``ppo``        a stable-baselines3 PPO policy (``model=...``)      :mod:`ncbf_gym.agents.ppo`
-============== =================================================== ===============================
+================= ================================================== ===============================
+name              agent                                              module
+================= ================================================== ===============================
+``idm``           Intelligent Driver Model (highway-env's constants) :mod:`ncbf_gym.agents.idm`
+``random``        uniform random actions in ``[-1, 1]``              :mod:`ncbf_gym.agents.random`
+``constant``      a fixed action (``action=...``)                    :mod:`ncbf_gym.agents.constant`
+``full_throttle`` action 1 (``ca M g``) on every step                :mod:`ncbf_gym.agents.constant`
+``paper_qp``      the paper's NCBF-CLF-QP controller                 :mod:`ncbf_gym.agents.paper_qp`
+``ppo``           a stable-baselines3 PPO policy (``model=...``)     :mod:`ncbf_gym.agents.ppo`
+================= ================================================== ===============================
 
 Every agent has ``act(obs) -> action`` and stable-baselines3's ``predict``, so an agent and
 an SB3 model can stand in for each other::

@@ -17,23 +17,23 @@ Built-in profiles by name (:data:`LEAD_PROFILES`, built by :func:`make_lead` fro
 environment's :class:`~ncbf_gym.params.ACCParams`; ``cd g`` is the ego's maximum braking,
 3.924 m/s^2 with the paper's values):
 
-=================== ============================================================ ===========
-name                what the lead does (defaults with the paper's parameters)    max braking
-=================== ============================================================ ===========
-``constant``        the paper's lead: constant ``vf`` = 13.89 m/s                0
-``brake``           cruises at ``vf``, at t = 10 s brakes at ``0.9 cd g``        3.53 m/s^2
+=================== ================================================================ ===========
+name                what the lead does (defaults with the paper's parameters)        max braking
+=================== ================================================================ ===========
+``constant``        the paper's lead: constant ``vf`` = 13.89 m/s                    0
+``brake``           cruises at ``vf``, at t = 10 s brakes at ``0.9 cd g``            3.53 m/s^2
                     (3.53 m/s^2) to a stop, waits 5 s, accelerates back at
                     1.5 m/s^2: a hard brake *within* the ego's capability
-``emergency_brake`` the same event at ``2 cd g`` (7.85 m/s^2): *beyond* the ego's 7.85 m/s^2
+``emergency_brake`` the same event at ``2 cd g`` (7.85 m/s^2): *beyond* the ego's    7.85 m/s^2
                     capability, no filter can promise ``z >= a0`` from every state
-``stop_and_go``     cycles: 8 s at ``vf``, brake at ``0.5 cd g`` (1.96 m/s^2) to  1.96 m/s^2
+``stop_and_go``     cycles: 8 s at ``vf``, brake at ``0.5 cd g`` (1.96 m/s^2) to     1.96 m/s^2
                     a stop, wait 4 s, accelerate at 1 m/s^2 back to ``vf``
-``sine``            ``vf + 0.3 vf sin(2 pi t / 20 s)``: 13.89 +- 4.17 m/s        1.31 m/s^2
-``random``          piecewise-constant random accelerations for training         2.94 m/s^2
+``sine``            ``vf + 0.3 vf sin(2 pi t / 20 s)``: 13.89 +- 4.17 m/s            1.31 m/s^2
+``random``          piecewise-constant random accelerations for training             2.94 m/s^2
                     diversity: segments of U[2, 8] s, 30 % cruising, else an
                     acceleration ~ U[-0.75 cd g, 0.5 ca g], speed kept in
                     [0, min(30, vmax)] m/s; drawn from the environment's RNG
-=================== ============================================================ ===========
+=================== ================================================================ ===========
 
 ``make_lead`` also accepts a mapping ``{"name": "brake", "decel": 5.0, ...}`` (overrides of
 the profile's parameters), a :class:`LeadProfile` instance, or any callable

@@ -83,14 +83,23 @@ __all__ = [
 ]
 
 ACC_ID = "ncbf_gym/ACC-v0"
+"""The unfiltered ACC env (:class:`~ncbf_gym.envs.acc.ACCEnv`)."""
 ACC_NCBF_ID = "ncbf_gym/ACC-NCBF-v0"
+"""``ACCEnv`` behind the default filter (preset ``ncbf``)."""
 ACC_NCBF_PAPER_ID = "ncbf_gym/ACC-NCBFPaper-v0"
+"""``ACCEnv`` behind the paper's NCBF as published (preset ``ncbf_paper``)."""
 ACC_NCBF_BRAKING_ID = "ncbf_gym/ACC-NCBFBraking-v0"
+"""``ACCEnv`` behind the NCBF and the braking guard (preset ``ncbf_braking``)."""
 ACC_GUARD_ID = "ncbf_gym/ACC-Guard-v0"
+"""``ACCEnv`` behind the sampled-data guard alone (preset ``guard``)."""
 ACC_HOCBF_ID = "ncbf_gym/ACC-HOCBF-v0"
+"""``ACCEnv`` behind the HOCBF (preset ``hocbf``)."""
 ACC_HEADWAY_ID = "ncbf_gym/ACC-Headway-v0"
+"""``ACCEnv`` behind the time-headway CBF (preset ``headway``)."""
 ACC_HIGHWAY_ID = "ncbf_gym/ACCHighway-v0"
+"""The highway-env variant, unfiltered (:class:`~ncbf_gym.envs.highway.ACCHighwayEnv`)."""
 ACC_HIGHWAY_NCBF_ID = "ncbf_gym/ACCHighway-NCBF-v0"
+"""The highway-env variant behind the default filter."""
 MAX_EPISODE_STEPS = 300
 """Episode length of the registered ids: the paper's 30 s at dt = 0.1 s [steps]."""
 
@@ -106,9 +115,6 @@ PRESET_IDS: dict[str, str] = {
 """The ``ACCEnv`` id of every filter preset (:data:`ncbf_gym.filter.presets.FILTERS`):
 ``none`` is the unfiltered ``ACC-v0``, every other preset has its pre-filtered id."""
 
-# Vector entry points, by id: gym.make_vec(id, num_envs=N, vectorization_mode=
-# "vector_entry_point") builds the batched ACCVectorEnv (and for the pre-filtered ids the
-# VectorSafetyFilterWrapper around it).
 VECTOR_ENTRY_POINTS: dict[str, str | None] = {
     ACC_ID: "ncbf_gym.envs.vector:ACCVectorEnv",
     **{
@@ -119,6 +125,9 @@ VECTOR_ENTRY_POINTS: dict[str, str | None] = {
     ACC_HIGHWAY_ID: None,  # highway-env steps one simulation per env: default vectorisation
     ACC_HIGHWAY_NCBF_ID: None,
 }
+"""Vector entry points, by id: ``gym.make_vec(id, num_envs=N, vectorization_mode=
+"vector_entry_point")`` builds the batched ``ACCVectorEnv`` (and for the pre-filtered ids
+the ``VectorSafetyFilterWrapper`` around it); ``None``: Gymnasium's default vectorisation."""
 
 _SPECS: dict[str, dict[str, Any]] = {
     ACC_ID: {"entry_point": "ncbf_gym.envs.acc:ACCEnv", "kwargs": {}},

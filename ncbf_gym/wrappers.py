@@ -494,7 +494,7 @@ class VectorSafetyFilterWrapper(gym.vector.VectorWrapper):
 
     Args:
         env: The vector environment.
-        barrier, guard, clf, solver, time_solver, preset, **filter_options: As for
+        barrier, guard, clf, solver, time_solver, preset, filter_options: As for
             :class:`SafetyFilterWrapper` (``solver="analytic"`` is batched; a numeric
             backend solves the states one by one).
 

@@ -54,7 +54,18 @@ __all__ = [
     "kernels",
 ]
 
-NONE, INPUT, SPEED, BARRIER, GUARD, CLF = range(6)
+NONE = 0
+"""Code of a solution that no row moved (the reference itself, or the CLF's minimiser)."""
+INPUT = 1
+"""Code of a solution on an input limit (``-cd g`` or ``ca g``)."""
+SPEED = 2
+"""Code of a solution on a speed row."""
+BARRIER = 3
+"""Code of a solution on the barrier's row."""
+GUARD = 4
+"""Code of a solution on the guard's row."""
+CLF = 5
+"""Code of a solution that only the CLF moved off the reference."""
 LABELS = ("none", "input", "speed", "barrier", "guard", "clf")
 """``LABELS[code]``: the name of a binding row (``clf``: only the CLF moved the input)."""
 

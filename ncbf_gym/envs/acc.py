@@ -82,13 +82,15 @@ class ACCEnv(ACCInterface, gym.Env):
     (:class:`~ncbf_gym.envs.task.ACCTask`), the same for ``ACCVectorEnv`` and
     ``ACCHighwayEnv``.
 
-    ## Action Space
+    .. rubric:: Action Space
 
     ``Box(-1, 1, (1,), float32)``, mapped linearly onto the input limits (eq. 31):
 
-    | Num | Action          | Min                    | Max                    | Unit |
-    |-----|-----------------|------------------------|------------------------|------|
-    | 0   | traction force  | -1 = ``-cd M g`` brake | +1 = ``ca M g`` thrust | -    |
+    === ============== ====================== ====================== ====
+    Num Action         Min                    Max                    Unit
+    === ============== ====================== ====================== ====
+    0   traction force -1 = ``-cd M g`` brake +1 = ``ca M g`` thrust -
+    === ============== ====================== ====================== ====
 
     With the paper's values ``[-1, 1] -> [-6474.6, 6474.6] N`` (0.4 g each way). An action
     outside ``[-1, 1]`` is clipped to it, as Gymnasium's ``ClipAction`` does
@@ -98,22 +100,24 @@ class ACCEnv(ACCInterface, gym.Env):
     a non-numeric dtype (bool, complex, object, str), NaN or infinity raises ``InputError``
     naming the action and the expected shape (:func:`ncbf_gym.actions.scalar_action`).
 
-    ## Observation Space
+    .. rubric:: Observation Space
 
     ``Box(float32)`` in physical units:
 
-    | Num | Observation     | Min                | Max                      | Unit |
-    |-----|-----------------|--------------------|--------------------------|------|
-    | 0   | ego speed ``v`` | 0                  | ``top_speed`` (151.2)    | m/s  |
-    | 1   | gap ``z``       | ``-top_speed * dt``| ``gap_range`` (1000)     | m    |
-    | 2   | lead speed      | 0                  | ``vmax`` (55)            | m/s  |
+    === =============== =================== ===================== ====
+    Num Observation     Min                 Max                   Unit
+    === =============== =================== ===================== ====
+    0   ego speed ``v`` 0                   ``top_speed`` (151.2) m/s
+    1   gap ``z``       ``-top_speed * dt`` ``gap_range`` (1000)  m
+    2   lead speed      0                   ``vmax`` (55)         m/s
+    === =============== =================== ===================== ====
 
     ``top_speed`` is where the resistance equals full traction (no input can go faster);
     the gap can only be negative on the step that collides; beyond ``gap_range`` the gap
     sensor saturates (the true gap is in :attr:`acc_state`). The lead's speed must stay
     within ``[0, vmax]``.
 
-    ## Rewards
+    .. rubric:: Rewards
 
     Per step, from the speed after the step and the force ``u`` applied::
 
@@ -126,13 +130,13 @@ class ACCEnv(ACCInterface, gym.Env):
     There is no explicit crash penalty: a collision ends the episode and forfeits the
     remaining (non-negative) tracking reward. Safety is reported separately as a cost.
 
-    ## Starting State
+    .. rubric:: Starting State
 
     ``v0`` if given, else uniform in :attr:`V0_RANGE` = [0, 30] m/s from ``self.np_random``;
     ``z0`` if given, else ``params.z0`` = 100 m; the lead at its profile's ``t = 0`` speed.
     ``reset(options={"v0": ..., "z0": ...})`` overrides both for one episode.
 
-    ## Episode End
+    .. rubric:: Episode End
 
     * Termination: collision, ``z <= 0``.
     * Truncation: by ``max_episode_steps`` (300 = the paper's 30 s for the registered ids).
@@ -142,7 +146,7 @@ class ACCEnv(ACCInterface, gym.Env):
     episode's running total of it. ``info`` also has ``collision`` (bool), ``t`` (time after
     the step [s]), ``u`` (force applied [N]) and ``action_clipped`` (bool).
 
-    ## Arguments
+    .. rubric:: Arguments
 
     Args:
         v0: Initial ego speed [m/s], in ``[0, top_speed]``; ``None`` draws it.

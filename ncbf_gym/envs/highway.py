@@ -334,36 +334,25 @@ class ACCHighwayEnv(ACCInterface, HighwayEnv):
     the start are ``ACC-v0``'s: the rules of ``self.task``
     (:class:`~ncbf_gym.envs.task.ACCTask`).
 
-    ## Action Space
+    .. rubric:: Action Space
 
     ``Box(-1, 1, (1,), float32)`` (highway-env's ``ContinuousAction``, longitudinal only),
     mapped linearly onto the input limits (eq. 31) by the :class:`~ncbf_gym.actions.ForceMap`
-    of ``ACC-v0``, so an action means the same force in both environments:
+    of ``ACC-v0``, so an action means the same force in both environments (the table of
+    :class:`~ncbf_gym.envs.acc.ACCEnv`). With the paper's values ``[-1, 1] -> [-6474.6,
+    6474.6] N``. An action outside ``[-1, 1]`` is clipped (``info["action_clipped"]`` is
+    True exactly then); the actions accepted and refused (``InputError``) are those of
+    ``ACC-v0``.
 
-    | Num | Action          | Min                    | Max                    | Unit |
-    |-----|-----------------|------------------------|------------------------|------|
-    | 0   | traction force  | -1 = ``-cd M g`` brake | +1 = ``ca M g`` thrust | -    |
-
-    With the paper's values ``[-1, 1] -> [-6474.6, 6474.6] N``. An action outside
-    ``[-1, 1]`` is clipped (``info["action_clipped"]`` is True exactly then); the actions
-    accepted and refused (``InputError``) are those of ``ACC-v0``.
-
-    ## Observation Space
+    .. rubric:: Observation Space
 
     By default (``config["observation"] = {"type": "ACCState"}``) the ``Box(float32)`` of
-    ``ACC-v0``, in physical units:
-
-    | Num | Observation     | Min                | Max                      | Unit |
-    |-----|-----------------|--------------------|--------------------------|------|
-    | 0   | ego speed ``v`` | 0                  | ``top_speed`` (151.2)    | m/s  |
-    | 1   | gap ``z``       | ``-top_speed * dt``| ``gap_range`` (1000)     | m    |
-    | 2   | lead speed      | 0                  | ``vmax`` (55)            | m/s  |
-
-    Any highway-env observation type can be chosen instead through the config (one of
+    ``ACC-v0``, in physical units (the table of :class:`~ncbf_gym.envs.acc.ACCEnv`). Any
+    highway-env observation type can be chosen instead through the config (one of
     :data:`OBSERVATION_TYPES`, e.g. ``{"type": "Kinematics", "vehicles_count": 3}``); its
     parameters are checked against the type's signature.
 
-    ## Rewards
+    .. rubric:: Rewards
 
     As in ``ACC-v0``, per step, from the speed after the step and the force ``u`` applied::
 
@@ -372,7 +361,7 @@ class ACCHighwayEnv(ACCInterface, HighwayEnv):
     speed tracking of ``vT`` (24 m/s) in ``[0, 1]`` minus a comfort term in ``[0, 0.1]``.
     No crash penalty: a collision ends the episode; safety is reported as a cost.
 
-    ## Starting State
+    .. rubric:: Starting State
 
     The ego at ``v0`` (if given, else uniform in [0, 30] m/s from ``self.np_random``) and the
     lead ``z0`` (default ``params.z0`` = 100 m) ahead at its profile's ``t = 0`` speed (the
@@ -381,7 +370,7 @@ class ACCHighwayEnv(ACCInterface, HighwayEnv):
     ``reset(options={"v0": ..., "z0": ..., "config": {...}})`` overrides the start for one
     episode (``config`` is applied with :meth:`configure`, as in highway-env).
 
-    ## Episode End
+    .. rubric:: Episode End
 
     * Termination: collision of the ego with the lead, ``z <= 0``.
     * Truncation: after ``config["duration"]`` seconds if it is set (default ``None``); the
@@ -392,7 +381,7 @@ class ACCHighwayEnv(ACCInterface, HighwayEnv):
     ``info`` also has ``collision`` (bool), ``t`` (time after the step [s]), ``u`` (force
     applied [N]) and ``action_clipped`` (bool), as in ``ACC-v0``.
 
-    ## Arguments
+    .. rubric:: Arguments
 
     ``ACCHighwayEnv(config=None, render_mode=None, **config_overrides)``: keyword arguments
     are config keys, so ``gym.make(id, lead="sine")`` and
@@ -400,16 +389,18 @@ class ACCHighwayEnv(ACCInterface, HighwayEnv):
     (``observation``, ``simulation_frequency``, ``policy_frequency``,
     ``other_vehicles_type``, the screen and rendering keys):
 
-    | Key                    | Default      | Meaning                                           |
-    |------------------------|--------------|---------------------------------------------------|
-    | ``v0``                 | ``None``     | initial ego speed [m/s]; ``None`` draws it        |
-    | ``z0``                 | ``None``     | initial gap [m]; ``None`` is ``params.z0``        |
-    | ``lead``               | "constant"   | one of :data:`LEAD_TYPES`, a mapping, a profile   |
-    |                        |              | or a callable ``t [s] -> v_lead [m/s]``           |
-    | ``params``             | ``None``     | ``ACCParams``, dict of overrides, or the paper's  |
-    | ``rear_vehicles_count``| 0            | IDM cars behind the ego                           |
-    | ``duration``           | ``None``     | episode length [s] (``None``: no truncation)      |
-    | ``road_length``        | 10000        | length of the lane [m]                            |
+    ======================= ========== ================================================
+    Key                     Default    Meaning
+    ======================= ========== ================================================
+    ``v0``                  ``None``   initial ego speed [m/s]; ``None`` draws it
+    ``z0``                  ``None``   initial gap [m]; ``None`` is ``params.z0``
+    ``lead``                "constant" one of :data:`LEAD_TYPES`, a mapping, a profile
+                                       or a callable ``t [s] -> v_lead [m/s]``
+    ``params``              ``None``   ``ACCParams``, dict of overrides, or the paper's
+    ``rear_vehicles_count`` 0          IDM cars behind the ego
+    ``duration``            ``None``   episode length [s] (``None``: no truncation)
+    ``road_length``         10000      length of the lane [m]
+    ======================= ========== ================================================
 
     ``policy_frequency`` is ``1 / params.dt`` (10 Hz) and is derived from ``params``;
     ``simulation_frequency`` must be an integer multiple of it (10 Hz by default: one

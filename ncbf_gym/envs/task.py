@@ -41,6 +41,7 @@ __all__ = [
     "EPISODE_COST",
     "COMFORT_WEIGHT",
     "GAP_RANGE",
+    "OBSERVATION_FIELDS",
     "V0_RANGE",
     "check_v0",
     "check_z0",
@@ -59,6 +60,13 @@ GAP_RANGE = 1000.0  # [m]
 """Range of the gap sensor: the observed gap saturates here [m]."""
 COMFORT_WEIGHT = 0.1  # [-]
 """Weight of the comfort term ``(u / u_scale)^2`` in the reward [-]."""
+OBSERVATION_FIELDS = (
+    ("v", "ego speed", "m/s"),
+    ("z", "gap to the lead (bumper to bumper)", "m"),
+    ("v_lead", "lead speed", "m/s"),
+)
+"""The entries of the observation, in order: ``(name, meaning, unit)`` (the bounds are
+those of :meth:`ACCTask.observation_space`)."""
 
 Value = TypeVar("Value", float, np.ndarray)
 """A float, or a numpy array of them (each rule applies elementwise)."""

@@ -5,31 +5,31 @@ An episode of ``N`` steps is a :class:`Trajectory`: the states ``x_0 .. x_N`` (`
 and, per step ``k = 1 .. N``, the force applied, the filter's record and the env's reward
 and cost. Every metric is a plain function of these arrays:
 
-====================== ============================================================== =====
-metric                 definition                                                     unit
-====================== ============================================================== =====
-``collision``          some ``z_k <= 0``, ``k = 1 .. N``                              bool
-``steps_below_a0``     number of ``k = 1 .. N`` with ``z_k < a0`` (the episode cost)  steps
-``min_gap``            ``min z_k`` over ``k = 0 .. N``                                m
-``min_ttc``            ``min z_k / (v_k - v_lead,k)`` over ``k = 0 .. N`` with        s
+====================== ================================================================ =====
+metric                 definition                                                       unit
+====================== ================================================================ =====
+``collision``          some ``z_k <= 0``, ``k = 1 .. N``                                bool
+``steps_below_a0``     number of ``k = 1 .. N`` with ``z_k < a0`` (the episode cost)    steps
+``min_gap``            ``min z_k`` over ``k = 0 .. N``                                  m
+``min_ttc``            ``min z_k / (v_k - v_lead,k)`` over ``k = 0 .. N`` with          s
                        ``v_k > v_lead,k`` (closing); 0 if the episode collided,
                        ``inf`` if the ego never closes in
-``rmse_vT``            ``sqrt(mean_k (v_k - vT)^2)``, ``k = 1 .. N``                  m/s
-``rmse_ref``           the same to ``min(vT, v_lead,k)``: to the lead where it is     m/s
+``rmse_vT``            ``sqrt(mean_k (v_k - vT)^2)``, ``k = 1 .. N``                    m/s
+``rmse_ref``           the same to ``min(vT, v_lead,k)``: to the lead where it is       m/s
                        slower than ``vT`` (what a good ACC tracks)
-``mean_abs_jerk``      ``a_k = (v_k - v_(k-1)) / dt``, ``j_k = (a_(k+1) - a_k) / dt``; m/s^3
+``mean_abs_jerk``      ``a_k = (v_k - v_(k-1)) / dt``, ``j_k = (a_(k+1) - a_k) / dt``;  m/s^3
                        the mean of ``|j_k|`` (0 for fewer than 2 steps)
-``interventions``      steps where the filter changed the action                      steps
-``intervention_rate``  ``interventions / N``                                          -
-``mean_correction``    mean ``|u_safe - u_nominal|`` over the ``N`` steps             N
-``infeasible_steps``   steps whose QP was infeasible                                  steps
-``fallback_steps``     steps where the filter applied its fallback                    steps
-``relaxed_steps``      steps where the filter relaxed its barrier row (soft below the steps
+``interventions``      steps where the filter changed the action                        steps
+``intervention_rate``  ``interventions / N``                                            -
+``mean_correction``    mean ``|u_safe - u_nominal|`` over the ``N`` steps               N
+``infeasible_steps``   steps whose QP was infeasible                                    steps
+``fallback_steps``     steps where the filter applied its fallback                      steps
+``relaxed_steps``      steps where the filter relaxed its barrier row (soft below the   steps
                        guard)
-``mean_solve_time``    mean filter wall time per step (timing, not deterministic)     s
-``reward``             sum of the env's rewards                                       -
-``cost``               sum of the env's ``info["cost"]`` (equals ``steps_below_a0``)   -
-====================== ============================================================== =====
+``mean_solve_time``    mean filter wall time per step (timing, not deterministic)       s
+``reward``             sum of the env's rewards                                         -
+``cost``               sum of the env's ``info["cost"]`` (equals ``steps_below_a0``)    -
+====================== ================================================================ =====
 
 Without a filter, ``interventions``, ``mean_correction``, ``infeasible_steps``,
 ``fallback_steps`` and ``relaxed_steps`` are 0 and ``u_nominal = u``.

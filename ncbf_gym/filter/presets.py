@@ -13,7 +13,7 @@ name             ``barrier``, ``guard``         what it is (pre-filtered id)
 ``none``         no filter                      the policy unfiltered (``ACC-v0``)
 ``ncbf_paper``   ``"ncbf"``, ``None``           the paper's NCBF as published
                                                 (``ACC-NCBFPaper-v0``)
-``ncbf``         ``"ncbf_implicit"``,            the NCBF row at the end of the sample
+``ncbf``         ``"ncbf_implicit"``,           the NCBF row at the end of the sample
                  ``"sampled"``                  (soft) + sampled-data guard, the default
                                                 (``ACC-NCBF-v0``)
 ``ncbf_braking`` ``"ncbf"``, ``"braking"``      NCBF + the continuous-time braking guard,

@@ -46,3 +46,4 @@ BRAKING = register(
     ),
     guard=True,
 )
+"""The continuous-time braking-distance guard, registered as ``"braking"``."""

@@ -37,3 +37,4 @@ HEADWAY = register(
         doc="time-headway CBF z - T_h v - (v_lead - v)^2 / (2 cd g) (Ames et al.)",
     )
 )
+"""The time-headway CBF of Ames et al., registered as ``"headway"``."""

@@ -36,3 +36,4 @@ HOCBF = register(
         doc="HOCBF psi1 = (v_lead - v) + p1 (z - a0) (Xiao & Belta), gain p2",
     )
 )
+"""The HOCBF of Xiao & Belta, registered as ``"hocbf"``."""

@@ -137,3 +137,4 @@ NCBF_IMPLICIT = register(
         holds=holds,
     )
 )
+"""The implicit NCBF row, registered as ``"ncbf_implicit"`` (the default filter's barrier)."""

@@ -55,3 +55,4 @@ NCBF = register(
         doc="the paper's NCBF Theta (eq. 7), gain K",
     )
 )
+"""The paper's NCBF (eq. 7) with its explicit row, registered as ``"ncbf"``."""

@@ -26,3 +26,4 @@ NONE = register(
         doc="no barrier row (the input and speed limits only)",
     )
 )
+"""No barrier row, registered as ``"none"`` (it reports ``z - a0``)."""

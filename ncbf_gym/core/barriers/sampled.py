@@ -167,3 +167,4 @@ SAMPLED = register(
     ),
     guard=True,
 )
+"""The sampled-data braking guard, registered as the guard ``"sampled"`` (the default)."""

@@ -29,7 +29,7 @@ It writes into the output directory:
   ``wall_time_s``;
 * ``summary.md``: collisions and episodes below a0 per filter and scenario (all agents),
   reward / cost per agent and filter, each filter with a guard on the scenarios within
-  its declared lead, the mean |jerk| per filter and agent behind the braking lead
+  its declared lead, the mean ``|jerk|`` per filter and agent behind the braking lead
   (:data:`JERK_SCENARIO`), then per scenario a table of every (agent, filter): reward and
   cost side by side (mean ± std over seeds, the Safety-Gymnasium convention), collisions,
   worst min gap and min TTC, speed RMSE, jerk, interventions, infeasible steps (= the

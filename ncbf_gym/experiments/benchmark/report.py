@@ -35,7 +35,7 @@ MEAN_STD_METRICS = tuple(
 """The metrics a cell summarises as mean and std over its episodes (collisions are counted,
 ``min_gap`` and ``min_ttc`` are the worst episode's)."""
 JERK_SCENARIO = "brake"
-"""The scenario whose mean |jerk| per filter and agent ``summary.md`` tables on its own
+"""The scenario whose mean ``|jerk|`` per filter and agent ``summary.md`` tables on its own
 (the lead braking to a stop: where a filter's stop-go shows)."""
 
 
@@ -495,7 +495,7 @@ def _declared_section(config: BenchmarkConfig, summary: Mapping[str, Any]) -> li
 
 
 def _jerk_section(config: BenchmarkConfig, summary: Mapping[str, Any]) -> list[str]:
-    """Mean |jerk| [m/s^3] per filter and agent in :data:`JERK_SCENARIO` (mean over seeds);
+    """Mean ``|jerk|`` [m/s^3] per filter and agent in :data:`JERK_SCENARIO` (mean over seeds);
     no lines if that scenario is not in the grid."""
     if JERK_SCENARIO not in config.scenarios:
         return []
