@@ -111,8 +111,11 @@ def step(
         InputError: A NaN or infinite ``v``, ``z``, ``v_lead``, ``u`` or ``lead_distance``
             (the message names it), a bad ``dt``.
     """
-    dt = params.dt if dt is None else float(dt)
-    if not (np.isfinite(dt) and dt > 0):
+    try:
+        dt = params.dt if dt is None else float(dt)
+    except (TypeError, ValueError):
+        raise InputError(f"dt={dt!r} is invalid: expected a finite period > 0 [s]") from None
+    if not (math.isfinite(dt) and dt > 0):  # a float: math's test, not a numpy ufunc call
         raise InputError(f"dt={dt!r} is invalid: expected a finite period > 0 [s]")
     m = kernel.model_of(params)
     if (

@@ -92,6 +92,11 @@ def test_dynamics_step_never_returns_nan(args, needle):
     _raises(InputError, lambda: dynamics.step(*args, P), needle)
 
 
+@pytest.mark.parametrize("dt", [NAN, -0.1, 0.0, "x", [0.1, 0.2]])
+def test_dynamics_step_names_a_bad_period(dt):
+    _raises(InputError, lambda: dynamics.step(10.0, 50.0, 10.0, 0.0, P, dt=dt), f"dt={dt!r}")
+
+
 @pytest.mark.parametrize(
     ("options", "needle"), [({"v0": NAN}, "v0=nan"), ({"z0": INF}, "z0=inf"), ({"z0": "x"}, "z0")]
 )

@@ -256,6 +256,14 @@ def _envs():
     return [*out, ("ACCHighwayEnv", hw, lambda a: hw.step(np.array([a], np.float32)))]
 
 
+USES = {
+    "ACCEnv": {"clip_action", "outcome"},
+    "ACCHighwayEnv": {"clip_action", "reward", "cost", "collision", "observation"},
+}
+"""The ``ACCTask`` methods each scalar env steps by (``ACCEnv`` takes the four rules that
+follow a step in one compiled call, :meth:`ACCTask.outcome`)."""
+
+
 @pytest.mark.parametrize(
     ("rule", "patch", "check"),
     [
@@ -272,14 +280,38 @@ def _envs():
             lambda self, v, z, v_lead: np.full((*np.shape(v), 3), -3.0, np.float32),
             lambda out: np.all(out[0] == -3.0),
         ),
+        (
+            "outcome",
+            lambda self, v, z, v_lead, u: (np.full(3, -3.0, np.float32), 42.0, 7.0, True),
+            lambda out: (
+                np.all(out[0] == -3.0)
+                and out[1] == 42.0
+                and out[4]["cost"] == 7.0
+                and out[2] is True
+            ),
+        ),
     ],
 )
 def test_each_env_steps_by_the_task_rule(monkeypatch, rule, patch, check):
     """The scalar envs call ACCTask's methods: a patched method changes what they return."""
-    envs = [e for e in _envs() if not isinstance(e[1], ACCVectorEnv)]
+    envs = [e for e in _envs() if not isinstance(e[1], ACCVectorEnv) and rule in USES[e[0]]]
+    if not envs:
+        pytest.skip(f"only ACCHighwayEnv steps by ACCTask.{rule}; highway-env is not installed")
     monkeypatch.setattr(ACCTask, rule, patch)
     for name, _, step in envs:
         assert check(step(0.5)), f"{name} does not use ACCTask.{rule}"
+
+
+def test_outcome_is_the_four_rules():
+    """``ACCTask.outcome`` returns what the four methods return, on floats across the box
+    (collisions, steps below a0, clipped speeds and gaps included)."""
+    rng = np.random.default_rng(0)
+    for _ in range(500):
+        v, z = rng.uniform(-1.0, 200.0), rng.uniform(-20.0, 1200.0)
+        v_lead, u = rng.uniform(0.0, 40.0), rng.uniform(P.u_min, P.u_max)
+        obs, reward, cost, collision = TASK.outcome(v, z, v_lead, u)
+        np.testing.assert_array_equal(obs, TASK.observation(v, z, v_lead))
+        assert (reward, cost, collision) == (TASK.reward(v, u), TASK.cost(z), TASK.collision(z))
 
 
 @pytest.mark.parametrize(

@@ -235,8 +235,7 @@ class ACCEnv(ACCInterface, gym.Env):
         v1, z1 = float(v1), float(z1)
         vl1 = task.check_lead_speed(self.lead.speed(t1), t1)
         self._state = (v1, z1, vl1)
-        collision = task.collision(z1)
-        cost = task.cost(z1)
+        obs, reward, cost, collision = task.outcome(v1, z1, vl1, u)
         self._episode_cost += cost
         info = {
             "cost": np.float64(cost),
@@ -246,7 +245,7 @@ class ACCEnv(ACCInterface, gym.Env):
             "u": u,
             "action_clipped": clipped,
         }
-        return task.observation(v1, z1, vl1), task.reward(v1, u), collision, False, info
+        return obs, reward, collision, False, info
 
     # ------------------------------------------------------------------ render
     def render(self) -> np.ndarray | None:

@@ -38,6 +38,7 @@ __all__ = [
     "cost_rule",
     "collision_rule",
     "observe_rule",
+    "outcome_rule",
     "EPISODE_COST",
     "COMFORT_WEIGHT",
     "GAP_RANGE",
@@ -134,6 +135,15 @@ def observe_rule(v, z, r):
 
 
 @njit(cache=True)
+def outcome_rule(v, z, u, r):
+    """Every rule that follows a step, at once: ``(v_obs, z_obs, reward, cost, collision)``
+    for the speed ``v`` [m/s] and gap ``z`` [m] after it and the force ``u`` [N] applied
+    (:func:`observe_rule`, :func:`reward_rule`, :func:`cost_rule`, :func:`collision_rule`)."""
+    v_obs, z_obs = observe_rule(v, z, r)
+    return v_obs, z_obs, reward_rule(v, u, r), cost_rule(z, r), collision_rule(z)
+
+
+@njit(cache=True)
 def _clip_many(a, out, flags):
     for i in range(a.size):
         out[i], flags[i] = clip_rule(a[i])
@@ -186,6 +196,7 @@ _REWARD = entry_point(reward_rule, 1.0, 1.0, _R)
 _COST = entry_point(cost_rule, 1.0, _R)
 _COLLISION = entry_point(collision_rule, 1.0)
 _OBSERVE = entry_point(observe_rule, 1.0, 1.0, _R)
+_OUTCOME = entry_point(outcome_rule, 1.0, 1.0, 1.0, _R)
 
 
 def _flat(x: Any) -> np.ndarray:
@@ -408,6 +419,20 @@ class ACCTask:
         out = np.empty(flat.size, dtype=bool)
         _collision_many(flat, out)
         return out.reshape(np.shape(z))
+
+    def outcome(
+        self, v: float, z: float, v_lead: float, u: float
+    ) -> tuple[np.ndarray, float, float, bool]:
+        """The observation, reward, cost and collision of a step of one environment, in
+        one compiled call (the values of :meth:`observation`, :meth:`reward`,
+        :meth:`cost` and :meth:`collision`).
+
+        Args:
+            v: Speed after the step [m/s]; ``z`` gap after it [m]; ``v_lead`` lead speed
+                [m/s]; ``u`` force applied during it [N] (floats).
+        """
+        v_obs, z_obs, reward, cost, collision = _OUTCOME(v, z, u, self.rules)
+        return np.array([v_obs, z_obs, v_lead], dtype=np.float32), reward, cost, collision
 
     def _many(self, loop: Any, *args: Any) -> np.ndarray:
         """``loop`` (a compiled loop of a rule) over arrays of one shape, as float64."""
