@@ -576,6 +576,20 @@ def _add_totals(
             min_gap[i] = gap[i]
 
 
+_ONE_TRUE = np.ones(1, dtype=bool)
+_ONE_FALSE = np.zeros(1, dtype=bool)
+for _flag in (_ONE_TRUE, _ONE_FALSE):
+    _flag.flags.writeable = False
+
+
+def _per_env(x: Any, n: int, dtype: Any) -> np.ndarray:
+    """``x`` as an array of ``n`` values of ``dtype``: itself when it is one already (the
+    vector wrapper's rows), else broadcast (a scalar for every environment)."""
+    if type(x) is np.ndarray and x.shape == (n,) and x.dtype == dtype:
+        return x
+    return np.broadcast_to(np.asarray(x, dtype=dtype), (n,))
+
+
 class VectorTotals:
     """The running episode totals of ``n`` environments, as arrays of shape ``(n,)``.
 
@@ -645,16 +659,16 @@ class VectorTotals:
         """
         n = self.steps.size
         every = where is True
-        mask = np.ones(1, dtype=bool) if every else np.asarray(where, dtype=bool)
+        mask = _ONE_TRUE if every else np.asarray(where, dtype=bool)
         no_failures = failed is None
         _add_totals(
             every,
             mask,
-            *(np.broadcast_to(x, (n,)) for x in (intervened, feasible, fallback, relaxed)),
-            np.zeros(1, dtype=bool) if no_failures else np.asarray(failed, dtype=bool),
+            *(_per_env(x, n, np.bool_) for x in (intervened, feasible, fallback, relaxed)),
+            _ONE_FALSE if no_failures else np.asarray(failed, dtype=bool),
             no_failures,
-            np.broadcast_to(np.asarray(abs_correction, dtype=np.float64), (n,)),
-            np.broadcast_to(np.asarray(gap, dtype=np.float64), (n,)),
+            _per_env(abs_correction, n, np.float64),
+            _per_env(gap, n, np.float64),
             self.a0,
             self._arrays,
         )
@@ -662,12 +676,11 @@ class VectorTotals:
     def as_dict(self) -> dict[str, np.ndarray]:
         """The totals as a dict of :data:`EPISODE_KEYS`, new arrays (an environment that
         has not stepped yet has rate and mean correction 0.0)."""
-        steps = self.steps
-        some = steps > 0
-        rate = np.divide(self.interventions, steps, out=np.zeros(steps.shape), where=some)
-        mean = np.divide(self.sum_abs, steps, out=np.zeros(steps.shape), where=some)
+        steps = np.maximum(self.steps, 1)  # 0 / 1 = 0.0 where none has been taken yet
+        rate = self.interventions / steps
+        mean = self.sum_abs / steps
         return {
-            EPISODE_STEPS: steps.copy(),
+            EPISODE_STEPS: self.steps.copy(),
             EPISODE_INTERVENTIONS: self.interventions.copy(),
             EPISODE_INTERVENTION_RATE: rate,
             EPISODE_INFEASIBLE: self.infeasible.copy(),
