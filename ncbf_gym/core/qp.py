@@ -378,13 +378,18 @@ def kernels(barrier_lie: Any, guard_lie: Any, barrier_holds: Any = None) -> Kern
     computed. Where the row holds at the solution without it, that solution is also the
     solution with it (docs/design.md, "The row computed only where it can bind").
     """
+
+    @njit
+    def with_row(kb, kg, spec, m, v, z, v_lead, u_ref, grd):
+        bar = barrier_lie(v, z, v_lead, m, kb)
+        return solve_rows(rows(spec, m, v, z, v_lead, u_ref, bar, grd), spec, m, u_ref)
+
     if barrier_holds is None:
 
         @njit
         def solve(kb, kg, spec, m, v, z, v_lead, u_ref):
-            bar = barrier_lie(v, z, v_lead, m, kb)
             grd = guard_lie(v, z, v_lead, m, kg)
-            return solve_rows(rows(spec, m, v, z, v_lead, u_ref, bar, grd), spec, m, u_ref)
+            return with_row(kb, kg, spec, m, v, z, v_lead, u_ref, grd)
 
     else:
 
@@ -396,24 +401,24 @@ def kernels(barrier_lie: Any, guard_lie: Any, barrier_holds: Any = None) -> Kern
                 h, ok = barrier_holds(v, z, v_lead, m, kb, free[0])
                 if ok:
                     return free[0], free[1], free[2], h, free[4], free[5], free[6]
-            bar = barrier_lie(v, z, v_lead, m, kb)
-            return solve_rows(rows(spec, m, v, z, v_lead, u_ref, bar, grd), spec, m, u_ref)
+            return with_row(kb, kg, spec, m, v, z, v_lead, u_ref, grd)
+
+    @njit
+    def solve_into(kb, kg, spec, m, v, z, v_lead, u_ref, out_f, out_code, i):
+        res = solve(kb, kg, spec, m, v[i], z[i], v_lead[i], u_ref[i])
+        out_f[0, i], out_f[1, i], out_f[2, i], out_f[3, i], out_f[4, i] = res[:5]
+        out_code[i] = res[5]
+        out_f[5, i] = res[6]
 
     @njit
     def solve_many(kb, kg, spec, m, v, z, v_lead, u_ref, out_f, out_code):
         for i in range(v.size):
-            res = solve(kb, kg, spec, m, v[i], z[i], v_lead[i], u_ref[i])
-            out_f[0, i], out_f[1, i], out_f[2, i], out_f[3, i], out_f[4, i] = res[:5]
-            out_code[i] = res[5]
-            out_f[5, i] = res[6]
+            solve_into(kb, kg, spec, m, v, z, v_lead, u_ref, out_f, out_code, i)
 
     @njit(parallel=True)
     def solve_many_threads(kb, kg, spec, m, v, z, v_lead, u_ref, out_f, out_code):
         for i in prange(v.size):
-            res = solve(kb, kg, spec, m, v[i], z[i], v_lead[i], u_ref[i])
-            out_f[0, i], out_f[1, i], out_f[2, i], out_f[3, i], out_f[4, i] = res[:5]
-            out_code[i] = res[5]
-            out_f[5, i] = res[6]
+            solve_into(kb, kg, spec, m, v, z, v_lead, u_ref, out_f, out_code, i)
 
     @njit
     def rows_many(kb, kg, spec, m, v, z, v_lead, u_ref, out):

@@ -92,19 +92,25 @@ class BenchConfig:
         states: States per backend for the latency and error figures.
         env_steps: Steps of each scalar-env measurement.
         vector_sizes: ``num_envs`` of the ``ACCVectorEnv`` measurements.
-        vector_env_steps: Env-steps (summed over environments) per vector measurement.
+        vector_env_steps: Env-steps (summed over environments) per vector measurement
+            (each sample starts with a reset: 2 M gives 122 steps at 16,384 envs; the first
+            steps after a whole-batch reset run slower, 4.0 M against 5.3 M env-steps/s
+            for samples of 24 and 122 steps at 16,384 filtered envs in one process, so
+            short samples would measure the reset's wake rather than the steady rate).
         sync_envs: ``num_envs`` of the ``SyncVectorEnv`` measurements.
         ppo_timesteps: Timesteps of each PPO model, in iterations of 2048 that the
-            models take in turns (each iteration is one sample; 0: no PPO).
+            models take in turns (each iteration is one sample; 0: no PPO). 24 iterations:
+            one iteration's rate spreads by a fifth on this machine, against a filter
+            that costs a few percent of a PPO env-step.
     """
 
     repeats: int = 5
     states: int = 400
     env_steps: int = 3000
     vector_sizes: tuple[int, ...] = (1, 64, 1024, 16384)
-    vector_env_steps: int = 400_000
+    vector_env_steps: int = 2_000_000
     sync_envs: int = 64
-    ppo_timesteps: int = 16384
+    ppo_timesteps: int = 49152
 
     @classmethod
     def quick(cls) -> BenchConfig:
