@@ -157,7 +157,7 @@ def _api_pages(out: Path) -> None:
         home = homes[f"ncbf_gym.{attr}"]
         lines.append(f"| {{py:obj}}`{attr} <{home}.{attr}>` | {{py:mod}}`{home}` |")
     for title, names in sections.items():
-        lines += ["", f"## {title.capitalize()}", "", "```{toctree}", ":maxdepth: 1", ""]
+        lines += ["", f"## {title[0].upper()}{title[1:]}", "", "```{toctree}", ":maxdepth: 1", ""]
         lines += [f"api/{name}" for name in names]
         lines.append("```")
     _write(out / "api.md", "\n".join(lines) + "\n")
