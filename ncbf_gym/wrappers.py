@@ -51,6 +51,7 @@ import numpy as np
 from gymnasium import spaces
 from gymnasium.vector import AutoresetMode
 
+from ncbf_gym._stepinfo import StepInfo
 from ncbf_gym.actions import ForceMap, batch_actions, scalar_action
 from ncbf_gym.errors import ConfigError, InputError, check_keywords
 from ncbf_gym.filter import INTERVENTION_TOL, SafetyFilter, record
@@ -332,6 +333,8 @@ class SafetyFilterWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
                 "the env's info already has safety/ keys: is there a second safety filter "
                 "inside this SafetyFilterWrapper?"
             )
+        if type(info) is not StepInfo:  # another env's dict: the record's cheap deep copy
+            info = StepInfo(info)
         # Clipped here, or (an env's own flag) by the env itself.
         info["action_clipped"] = clipped or bool(info.get("action_clipped", False))
         correction = u_safe - u_nom

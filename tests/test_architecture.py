@@ -28,6 +28,7 @@ PARTS = {
         "ncbf_gym.actions",
         "ncbf_gym._validate",
         "ncbf_gym._compiled",
+        "ncbf_gym._stepinfo",
     ),
     "lead": ("ncbf_gym.lead",),
     "kernel": ("ncbf_gym.core", "ncbf_gym.dynamics", "ncbf_gym.barriers"),

@@ -10,6 +10,7 @@ from gymnasium import spaces
 from gymnasium.error import ResetNeeded
 
 from ncbf_gym import dynamics
+from ncbf_gym._stepinfo import StepInfo
 from ncbf_gym.actions import ForceMap, scalar_action
 from ncbf_gym.envs.task import (
     COMFORT_WEIGHT,
@@ -237,14 +238,16 @@ class ACCEnv(ACCInterface, gym.Env):
         self._state = (v1, z1, vl1)
         obs, reward, cost, collision = task.outcome(v1, z1, vl1, u)
         self._episode_cost += cost
-        info = {
-            "cost": np.float64(cost),
-            EPISODE_COST: np.float64(self._episode_cost),
-            "collision": collision,
-            "t": t1,
-            "u": u,
-            "action_clipped": clipped,
-        }
+        info = StepInfo(
+            {
+                "cost": np.float64(cost),
+                EPISODE_COST: np.float64(self._episode_cost),
+                "collision": collision,
+                "t": t1,
+                "u": u,
+                "action_clipped": clipped,
+            }
+        )
         return obs, reward, collision, False, info
 
     # ------------------------------------------------------------------ render

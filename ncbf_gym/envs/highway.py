@@ -44,6 +44,7 @@ except ImportError as exc:  # pragma: no cover - depends on the installed extras
     raise MissingExtraError("an ACCHighway environment", _MISSING) from exc
 
 from ncbf_gym import dynamics
+from ncbf_gym._stepinfo import StepInfo
 from ncbf_gym.actions import ForceMap, scalar_action
 from ncbf_gym.envs.acc import ACCInterface
 from ncbf_gym.envs.task import EPISODE_COST, ACCTask
@@ -829,14 +830,16 @@ class ACCHighwayEnv(ACCInterface, HighwayEnv):
 
     def _info(self, obs: Any, action: Any = None) -> dict[str, Any]:
         z = self._state[1]
-        return {
-            "cost": np.float64(self.task.cost(z)),
-            EPISODE_COST: np.float64(self._episode_cost),
-            "collision": bool(self.task.collision(z)),
-            "t": self._k * self.params.dt,
-            "u": self._last["u"],
-            "action_clipped": self._last["clipped"],
-        }
+        return StepInfo(
+            {
+                "cost": np.float64(self.task.cost(z)),
+                EPISODE_COST: np.float64(self._episode_cost),
+                "collision": bool(self.task.collision(z)),
+                "t": self._k * self.params.dt,
+                "u": self._last["u"],
+                "action_clipped": self._last["clipped"],
+            }
+        )
 
     # ------------------------------------------------------------------ render
     def render(self) -> np.ndarray | None:
