@@ -90,8 +90,8 @@ class SB3VecEnv(VecEnv):
                 everywhere.append(key)
                 continue
             ok = full.get(id(mask))
-            if ok is None:
-                ok = full[id(mask)] = bool(mask.all())
+            if ok is None:  # count_nonzero: a fraction of the cost of .all() on 16 flags
+                ok = full[id(mask)] = np.count_nonzero(mask) == mask.size
             (everywhere if ok else masked).append(key)
         columns = [info[key].tolist() for key in everywhere]
         everywhere.append("TimeLimit.truncated")

@@ -54,6 +54,12 @@ def test_every_figure_summarises_its_samples(result):
             fig = b[key]
             assert 0.0 < fig["min"] and fig["max"] < 1.0, (name, key, fig)  # [s] per call
         assert b["states"] == TINY.states and 0 <= b["failures"] <= b["states"]
+    # The analytic solver alone from the rows the backends receive: certify's inputs (the
+    # row computed only where it binds, within its root's 1e-9 m/s^2); and from the state.
+    analytic = result["backends"]["analytic"]
+    assert analytic["rows_max_abs_error_N"] <= 1e-9 * 1650.0
+    fig = analytic["solver_with_rows_s"]
+    assert 0.0 < fig["min"] and fig["max"] < 1.0, fig  # [s] per call
     # daqp's inputs against the analytic filter's, on the bench's states
     assert result["backends"]["daqp"]["max_abs_error_N"] < 1e-3
     assert result["backends"]["daqp"]["failures"] == 0
@@ -87,6 +93,8 @@ def test_ratios_are_computed_from_this_run(result):
         "ppo_filter_ratio": _paired(ppo["ppo[vector]"], ppo["ppo[vector]+filter"]),
         "analytic_vs_proxqp": backends["proxqp"]["solver_s"]["median"]
         / backends["analytic"]["solver_s"]["median"],
+        "certify_proxqp_vs_analytic": backends["proxqp"]["certify_s"]["median"]
+        / backends["analytic"]["certify_s"]["median"],
         "analytic_rel_error_vs_daqp": backends["daqp"]["max_rel_error"],
         "ppo_filter_ratio_single_env": _paired(ppo["ppo"], ppo["ppo+filter"]),
         "certify_one_state_s": backends["analytic"]["certify_s"]["median"],

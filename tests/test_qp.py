@@ -14,6 +14,8 @@ import qpsolvers
 import reference as ref
 from helpers import random_states
 
+from ncbf_gym import SafetyFilter
+
 BAND = 1e-6
 """Boundary band [m/s^2]: states whose feasible interval is empty or non-empty by less
 than this (the reference's margin) may get either verdict from a numeric solver;
@@ -106,6 +108,43 @@ def test_proxsuite_agrees_to_a_millinewton(barrier, clf):
     status = res.status.astype(str)
     assert not np.any(np.char.startswith(status, "failed")), set(status.tolist())
     _agree(res, sol, _solve_directly(sol, "quadprog"), tol_newton=1e-3)
+
+
+@pytest.mark.parametrize(
+    "flt",
+    [SafetyFilter(clf=True), SafetyFilter(barrier="ncbf", guard=None, clf=True)],
+    ids=["default", "paper"],
+)
+def test_the_rows_solver_solves_the_qp_the_backends_receive(flt):
+    """``SafetyFilter.rows_solver`` on the rows of ``SafetyFilter.problem`` (what the bench
+    times as the analytic solver alone) against quadprog on the same QP's matrices: the
+    verdicts agree outside the boundary band, and the inputs within REL_TOL where both
+    find a point; the inputs are certify's."""
+    v, z, v_lead, u_ref = random_states(1_000, seed=11)
+    solve, args = flt.rows_solver()
+    problem = flt.problem(v, z, v_lead, u_ref)
+    out = [solve(problem.kernel_rows(i), *args, float(u_ref[i])) for i in range(v.size)]
+    u = np.array([o[0] for o in out])
+    feasible = np.array([o[1] for o in out])
+    u_qp = np.full(v.size, np.nan)
+    for i in range(v.size):
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            x = qpsolvers.solve_qp(*problem.matrices(i), solver="quadprog")
+        if x is not None:
+            u_qp[i] = x[0] * flt.params.M
+    clear = np.abs(problem.hi - problem.lo) > BAND
+    found = ~np.isnan(u_qp)
+    np.testing.assert_array_equal(feasible[clear], found[clear])
+    both = feasible & found
+    assert both.sum() > 300 and (~feasible).sum() > 20  # neither comparison is vacuous
+    tol = REL_TOL * np.maximum(1.0, np.abs(u_qp[both]))
+    assert np.all(np.abs(u[both] - u_qp[both]) <= tol), np.abs(u[both] - u_qp[both]).max()
+    res = flt.certify(v, z, v_lead, u_ref)
+    np.testing.assert_array_equal(feasible, res.feasible)
+    # certify computes the barrier's row only where it can bind: equal within its root's
+    # tolerance (1e-9 m/s^2) elsewhere
+    assert np.abs(u - res.u).max() <= 1e-9 * flt.params.M
 
 
 def test_analytic_solution_satisfies_every_row_and_is_optimal(params):

@@ -13,8 +13,9 @@ Measured:
 
 * per-call latency of every filter backend (``analytic``, ``proxsuite`` and each installed
   qpsolvers solver), as a whole ``SafetyFilter.certify`` call on one state and as the
-  solver alone on the same QP, with its largest error against the exact solution and
-  its failure count;
+  solver alone on the same QP (its rows, computed beforehand by
+  ``SafetyFilter.problem``, given to every backend), with its largest error against the
+  exact solution and its failure count;
 * env-steps/s of the scalar ``ACCEnv``, of ``SafetyFilterWrapper(ACCEnv)`` per backend, of
   Gymnasium's ``SyncVectorEnv`` (unfiltered and filtered) and of ``ACCVectorEnv`` with and
   without ``VectorSafetyFilterWrapper`` at N in {1, 64, 1024, 16384};
@@ -57,7 +58,11 @@ logger = logging.getLogger(__name__)
 
 GOALS = {
     "certify_one_state_s": ("<=", 2e-6, "analytic SafetyFilter.certify on one state [s]"),
-    "analytic_vs_proxqp": (">=", 100.0, "qpsolvers proxqp per call / analytic per call"),
+    "analytic_vs_proxqp": (
+        ">=",
+        100.0,
+        "qpsolvers proxqp per call / analytic per call (the same QP's rows given to both)",
+    ),
     "analytic_rel_error_vs_daqp": ("<=", 1e-9, "max abs(u - u_daqp) / max(1 N, abs(u_daqp))"),
     "vector_filter_rate": (
         ">=",
@@ -225,15 +230,31 @@ def bench_backends(cfg: BenchConfig) -> dict[str, dict[str, Any]]:
                 flt.certify(*s)
             return (_clock() - t0) / len(states)
 
-        # The solver alone on the same QP (the analytic one: its scalar closed form).
+        # The solver alone on the same QP: every backend gets the rows of flt.problem
+        # (the barrier's, the guard's and the CLF's, computed beforehand).
+        extra: dict[str, Any] = {}
         if flt.backend is None:
+            solve_rows, rows_args = flt.rows_solver()
+            rows = [(flt.problem(*s).kernel_rows(), s[3]) for s in states]
+            from_rows = np.array([solve_rows(r, *rows_args, u_ref)[0] for r, u_ref in rows])
+            extra["rows_max_abs_error_N"] = float(np.max(np.abs(from_rows - exact)))
+
+            def solver_only(solve_rows=solve_rows, rows=rows, args=rows_args) -> float:
+                t0 = _clock()
+                for r, u_ref in rows:
+                    solve_rows(r, *args, u_ref)
+                return (_clock() - t0) / len(rows)
+
+            # And the compiled solve from the state, its rows computed in the call.
             solve = flt.scalar_solver()
 
-            def solver_only(solve=solve) -> float:
+            def with_rows(solve=solve) -> float:
                 t0 = _clock()
                 for s in states:
                     solve(*s)
                 return (_clock() - t0) / len(states)
+
+            extra["solver_with_rows_s"] = _repeat(with_rows, cfg.repeats)
         else:
             problems = [flt.problem(*s).matrices() for s in states]
 
@@ -253,6 +274,7 @@ def bench_backends(cfg: BenchConfig) -> dict[str, dict[str, Any]]:
             "failures": int(failed),
             "infeasible": int(sum(not r.feasible for r in results)),
             "states": len(states),
+            **extra,
         }
         logger.info("backend %s: %.1f us per certify", name, 1e6 * out[name]["certify_s"]["median"])
     return out
@@ -464,6 +486,9 @@ def _ratios(backends: dict, envs: dict, ppo: dict, startup: dict) -> dict[str, f
         ratios["analytic_vs_proxqp"] = med(backends["proxqp"], "solver_s") / med(
             backends["analytic"], "solver_s"
         )
+        ratios["certify_proxqp_vs_analytic"] = med(backends["proxqp"], "certify_s") / med(
+            backends["analytic"], "certify_s"
+        )
     if "daqp" in backends:
         ratios["analytic_rel_error_vs_daqp"] = backends["daqp"]["max_rel_error"]
     if "ppo" in ppo:
@@ -617,6 +642,17 @@ def markdown(result: dict) -> str:
             f"| {name} | {_us(b['certify_s'])} | {_us(b['solver_s'])} | "
             f"{b['max_abs_error_N']:.2g} | {b['failures']} |"
         )
+    analytic = result["backends"].get("analytic", {})
+    if "solver_with_rows_s" in analytic:
+        lines += [
+            "",
+            "Solver alone: the QP solved from its rows, which every backend receives computed "
+            "beforehand (`SafetyFilter.problem`; the analytic solver through "
+            "`SafetyFilter.rows_solver`, its inputs equal to certify's within "
+            f"{analytic['rows_max_abs_error_N']:.2g} N). The analytic solve from the state, "
+            "its rows (the guard's bound, the barrier's root, the CLF) computed in the call: "
+            f"{_us(analytic['solver_with_rows_s'])} us.",
+        ]
     lines += [
         "",
         "## Environments",
@@ -658,6 +694,12 @@ def markdown(result: dict) -> str:
         shown = "-" if value is None else f"{value:.3g}"
         lines.append(f"| {g['meaning']} | {shown} | {g['op']} {g['bound']:g} | {g['verdict']} |")
     r = result["ratios"]
+    if r.get("certify_proxqp_vs_analytic") is not None:
+        lines += [
+            "",
+            "A whole certify call on one state, proxqp / analytic (the rows computed in "
+            f"both): {r['certify_proxqp_vs_analytic']:.3g}.",
+        ]
     lines += [
         "",
         "Reported, not goals (their baseline is the project's own scalar path, so a faster "

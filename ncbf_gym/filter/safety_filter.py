@@ -275,7 +275,9 @@ class SafetyFilter:
         self._args = (kb, kg, spec, model_of(p))
         self._solve_one = entry_point(self._kernels.solve, *self._args, 1.0, 1.0, 1.0, 1.0)
         self._scalar_solve = _scalar_solver(self._solve_one, self._args)
-        self._batch = {}  # the batch loops' entry points, by "threads", made when first used
+        # Entry points made when first used: the batch loops' by `threads`, rows_solver's
+        # under "rows".
+        self._batch = {}
 
     @classmethod
     def from_preset(cls, name: str, **overrides: Any) -> SafetyFilter:
@@ -350,6 +352,26 @@ class SafetyFilter:
         its name in :data:`~ncbf_gym.filter.record.ACTIVE_NAMES`).
         """
         return None if self.backend is not None else (self._solve_one, self._args)
+
+    def rows_solver(self) -> tuple[Any, tuple] | None:
+        """The compiled exact solution of one QP from its rows, and its bound arguments, or
+        ``None`` with a numeric backend: the analytic solver alone, given the rows that
+        the numeric backends receive (the barrier's, the guard's and the CLF's computed
+        beforehand, by :meth:`problem`).
+
+        ``solve, args = f.rows_solver()``; ``solve(rows, *args, u_ref)`` takes the rows of
+        one QP (:meth:`~ncbf_gym.filter.backends.Problem.kernel_rows`, a tuple of 13
+        floats) and its reference input [N], and returns the tuple of
+        :meth:`compiled_solver` for that QP: on the rows of :meth:`problem` the same
+        input, feasibility, slack and code as :meth:`certify` (with the soft barrier those
+        rows are already relaxed, so the relaxation it reports is 0).
+        """
+        if self.backend is not None:
+            return None
+        if "rows" not in self._batch:
+            spec, m = self._args[2:]
+            self._batch["rows"] = entry_point(kernel.solve_rows, (0.0,) * 13, spec, m, 1.0)
+        return self._batch["rows"], self._args[2:]
 
     def certify_actions(
         self,
