@@ -49,6 +49,7 @@ __all__ = [
     "unconstrained",
     "fallback",
     "solve_rows",
+    "solve_rows_array",
     "problem_rows",
     "Kernels",
     "kernels",
@@ -316,6 +317,15 @@ def solve_rows(r, spec, m, u_ref):
     a = min(max(a, r[1]), r[2])
     u = u_ref if a == r[0] else a * m.M
     return u, feasible, slack, r[11], r[12], code, relaxation
+
+
+@njit(cache=True)
+def solve_rows_array(r, spec, m, u_ref):
+    """:func:`solve_rows` of the rows held in the float64 array ``r`` (the fields of
+    :data:`ROW_FIELDS`, in order): the leanest call from Python, whose array argument
+    costs less to pass than a tuple of 13 floats."""
+    rows = (r[0], r[1], r[2], r[3], r[4], r[5], r[6], r[7], r[8], r[9], r[10], r[11], r[12])
+    return solve_rows(rows, spec, m, u_ref)
 
 
 @njit(cache=True)

@@ -240,9 +240,10 @@ def bench_backends(cfg: BenchConfig) -> dict[str, dict[str, Any]]:
             extra["rows_max_abs_error_N"] = float(np.max(np.abs(from_rows - exact)))
 
             def solver_only(solve_rows=solve_rows, rows=rows, args=rows_args) -> float:
+                spec, m = args
                 t0 = _clock()
                 for r, u_ref in rows:
-                    solve_rows(r, *args, u_ref)
+                    solve_rows(r, spec, m, u_ref)
                 return (_clock() - t0) / len(rows)
 
             # And the compiled solve from the state, its rows computed in the call.

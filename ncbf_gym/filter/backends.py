@@ -140,24 +140,27 @@ class Problem:
             viol = max(viol, w[i] * a + e[i] - delta)
         return float(viol)
 
-    def kernel_rows(self, i: int | tuple = ()) -> tuple[float, ...]:
-        """The rows of QP ``i`` as the kernel's tuple (the fields of
-        :data:`~ncbf_gym.core.qp.ROW_FIELDS`, in order; a row that is off is ``0 a + 0``):
+    def kernel_rows(self, i: int | tuple = ()) -> np.ndarray:
+        """The rows of QP ``i`` as the kernel holds them: a float64 array of the fields of
+        :data:`~ncbf_gym.core.qp.ROW_FIELDS`, in order (a row that is off is ``0 a + 0``),
         what :meth:`ncbf_gym.filter.SafetyFilter.rows_solver` takes."""
-        safety = {label: (float(c[i]), float(b[i])) for label, c, b in self.rows}
+        safety = {label: (c[i], b[i]) for label, c, b in self.rows}
         w, e = (self.clf[0][i], self.clf[1][i]) if self.clf is not None else (0.0, 0.0)
-        return (
-            float(self.a_ref[i]),
-            float(self.input_lo[i]),
-            float(self.input_hi[i]),
-            float(self.speed_lo[i]),
-            float(self.speed_hi[i]),
-            *safety.get("barrier", (0.0, 0.0)),
-            *safety.get("guard", (0.0, 0.0)),
-            float(w),
-            float(e),
-            float(self.barrier[i]),
-            float(self.guard[i]),
+        return np.array(
+            [
+                self.a_ref[i],
+                self.input_lo[i],
+                self.input_hi[i],
+                self.speed_lo[i],
+                self.speed_hi[i],
+                *safety.get("barrier", (0.0, 0.0)),
+                *safety.get("guard", (0.0, 0.0)),
+                w,
+                e,
+                self.barrier[i],
+                self.guard[i],
+            ],
+            dtype=np.float64,
         )
 
     def matrices(

@@ -360,8 +360,8 @@ class SafetyFilter:
         beforehand, by :meth:`problem`).
 
         ``solve, args = f.rows_solver()``; ``solve(rows, *args, u_ref)`` takes the rows of
-        one QP (:meth:`~ncbf_gym.filter.backends.Problem.kernel_rows`, a tuple of 13
-        floats) and its reference input [N], and returns the tuple of
+        one QP (:meth:`~ncbf_gym.filter.backends.Problem.kernel_rows`, a float64 array of
+        13) and its reference input [N], and returns the tuple of
         :meth:`compiled_solver` for that QP: on the rows of :meth:`problem` the same
         input, feasibility, slack and code as :meth:`certify` (with the soft barrier those
         rows are already relaxed, so the relaxation it reports is 0).
@@ -370,7 +370,8 @@ class SafetyFilter:
             return None
         if "rows" not in self._batch:
             spec, m = self._args[2:]
-            self._batch["rows"] = entry_point(kernel.solve_rows, (0.0,) * 13, spec, m, 1.0)
+            rows = np.zeros(len(kernel.ROW_FIELDS))
+            self._batch["rows"] = entry_point(kernel.solve_rows_array, rows, spec, m, 1.0)
         return self._batch["rows"], self._args[2:]
 
     def certify_actions(
