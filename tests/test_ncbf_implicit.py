@@ -22,9 +22,10 @@ import reference as ref
 import torch
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from numba import njit
 
 from ncbf_gym import ACCParams, SafetyFilter
-from ncbf_gym.core.barriers.implicit import lie, max_accel
+from ncbf_gym.core.barriers.implicit import holds, lie, max_accel, row_at_next, surely_holds
 from ncbf_gym.core.barriers.sampled import FLOOR
 from ncbf_gym.core.model import model_of
 from ncbf_gym.dynamics import step
@@ -115,6 +116,51 @@ def test_the_row_is_computed_only_where_it_can_bind():
             assert got.u == pytest.approx(min(u_free, expected), abs=1e-3), (v, z, w, u_ref)
             bound += 1
     assert kept >= 40 and bound >= 8, (kept, bound)
+
+
+@njit
+def _sure_and_exact(v, z, w, u, m, k, out):
+    """Per state: surely_holds, the exact row G(x1(u), u) (the exact flow) and holds' ok."""
+    for i in range(v.size):
+        out[0, i] = surely_holds(v[i], z[i], w[i], m, k[0], k[1], u[i])
+        out[1, i] = row_at_next(u[i], v[i], z[i], w[i], m, k[0], k[1])
+        out[2, i] = holds(v[i], z[i], w[i], m, k, u[i])[1]
+
+
+def _reference_row_of(p: ACCParams, u: float, v: float, z: float, w: float) -> float:
+    """:func:`reference_row` for the parameters ``p`` (DOP853 flow, autograd row)."""
+    dist, v1 = ref.ego_motion(v, u, p, [p.dt])
+    h, lf, lg = ref.lie(ref.ncbf_value, v1[0], z + w * p.dt - dist[0], w, p)
+    return float(lf + lg * u + p.K * h)
+
+
+@pytest.mark.parametrize(
+    "p",
+    [P, ACCParams(K=1.0), ACCParams(d=(0.01, 0.0), Delta=0.3), ACCParams(M=3000.0, r2=0.6)],
+    ids=["paper", "K=1", "d2=0", "heavy"],
+)
+def test_the_row_without_the_flow_says_holds_only_where_the_row_holds(p):
+    """``surely_holds`` (docs/design.md, "The row without the flow") is a sufficient
+    condition: on 60,000 states and inputs of the state box (uniform, and close behind a
+    lead near the ego's speed), wherever it says the row holds, the row at the next state
+    by the exact flow holds, and so does the independent row (DOP853 flow, autograd
+    derivatives) at the 25 such states where the row is smallest. ``holds`` gives the
+    exact flow's verdict everywhere (the condition only spares the flow). It decides most
+    states (not vacuous) and leaves some to the flow."""
+    rng = np.random.default_rng(3)
+    n = 30_000
+    v = np.concatenate([rng.uniform(0.0, 40.0, n), rng.uniform(0.0, 30.0, n)])
+    z = np.concatenate([rng.uniform(p.a0, 200.0, n), p.a0 + rng.uniform(0.0, 40.0, n)])
+    w = np.concatenate([rng.uniform(0.0, 40.0, n), np.maximum(0.0, v[n:] + rng.uniform(-5, 5, n))])
+    u = rng.uniform(p.u_min, p.u_max, 2 * n)
+    out = np.empty((3, 2 * n))
+    _sure_and_exact(v, z, w, u, model_of(p), np.array([p.K, p.dt, 0.0, 0.0]), out)
+    sure, g, ok = out[0] != 0.0, out[1], out[2] != 0.0
+    assert not np.any(sure & (g < 0.0)), np.flatnonzero(sure & (g < 0.0))[:5]
+    np.testing.assert_array_equal(ok, (g >= 0.0) & (z > p.a0))
+    assert 0.3 < sure.mean() and (~sure & (g >= 0.0)).sum() > 100, (sure.mean(), (g >= 0).mean())
+    for i in np.flatnonzero(sure)[np.argsort(g[sure])[:25]]:
+        assert _reference_row_of(p, u[i], v[i], z[i], w[i]) >= 0.0, (v[i], z[i], w[i], u[i])
 
 
 def closed_loop(barrier: str, steps: int = 40, z0: float = 11.7):

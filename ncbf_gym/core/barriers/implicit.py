@@ -39,14 +39,16 @@ Option vector ``k = (K, dt)``; no user options.
 
 from __future__ import annotations
 
+import math
+
 from numba import njit
 
 from ncbf_gym.core.barriers import ncbf
 from ncbf_gym.core.barriers.base import Barrier, register
 from ncbf_gym.core.barriers.sampled import FLOOR
-from ncbf_gym.core.model import period
+from ncbf_gym.core.model import period, resistance
 
-__all__ = ["NCBF_IMPLICIT", "row_at_next", "max_accel", "lie", "holds"]
+__all__ = ["NCBF_IMPLICIT", "row_at_next", "max_accel", "lie", "surely_holds", "holds"]
 
 _TOL = 1e-9
 """Bracket width [m/s^2] at which the root of the row is accepted."""
@@ -114,15 +116,77 @@ def lie(v, z, v_lead, m, k):
     return big_theta, max_accel(v, z, v_lead, m, k[0], k[1]), -1.0 / m.M
 
 
+_SURE = 1e-6
+"""Relative margin [-] of :func:`surely_holds`: it asks ``e^phi_min (K - Q) (1 - _SURE)
+>= K``, so that the true ``G`` exceeds ``_SURE e1 (K - Q)``, far above the rounding of
+the flow and of ``G`` (about 1e-13 ``e1 K``)."""
+_Q_MAX = 1.0 - 1e-3
+""":func:`surely_holds` asks ``Q <= _Q_MAX K``: with the margin above, ``G`` then exceeds
+1e-9 ``e1 K``."""
+
+
+@njit(cache=True)
+def surely_holds(v, z, v_lead, m, gain, dt, u):
+    """A sufficient condition for ``G(x1(u), u) >= 0`` that needs no flow: bounds of the
+    next state from the speed equation's monotonicity, and of the row over them
+    (docs/design.md, "The row without the flow").
+
+    With ``a(v) = (u - Fr(v))/M`` the speed over the period lies in ``[v, v + dt a(v)]``
+    when accelerating, ``[max(0, v + dt a(v)), v]`` when braking, the next gap in
+    ``[z + v_lead dt - dt vhi, z + v_lead dt - dt vlo]``. Over that box, with ``z >= a0``
+    there and ``d1, d2, r, r0, r1, r2 >= 0``: ``phi = ln(Theta + 1)`` is smallest at
+    ``(vhi, zlo)``, and ``grad phi . x' >= -Q``, ``Q = (c1 closing + c2 accel) / D_min``
+    (the largest closing speed ``v1 - v_lead`` and acceleration ``a1``, ``c1, c2 <= 1``
+    bounds of ``D dphi/dz`` and ``D |dphi/dv|``); ``G = e1 (grad phi . x' + K) - K >=
+    e^phi_min (K - Q) - K``.
+
+    Returns:
+        True only where that lower bound is positive by the margins :data:`_SURE` and
+        :data:`_Q_MAX` (then the exact ``G`` is positive); False where it cannot tell.
+    """
+    if min(m.d1, m.d2, m.r, m.r0, m.r1, m.r2, v) < 0.0 or gain <= 0.0:
+        return False
+    a = (u - resistance(v, m)) / m.M
+    if a >= 0.0:
+        v_lo, v_hi = v, v + dt * a
+    else:
+        v_lo, v_hi = max(0.0, v + dt * a), v
+    z_lo = z + (v_lead - v_hi) * dt
+    if z_lo - m.a0 < 0.0:
+        return False
+    # The largest closing speed and acceleration over the box: Fr(v1) >= Fr(v_lo) for
+    # v_lo > 0 (Fr is nondecreasing), >= Fr(0) = 0 else.
+    closing = max(0.0, v_hi - v_lead)
+    accel = max(0.0, u - (resistance(v_lo, m) if v_lo > 0.0 else 0.0)) / m.M
+    z_hi = z + (v_lead - v_lo) * dt
+    zd_lo = z_lo + m.d2
+    n_min = math.sqrt((v_lo + m.d1) ** 2 + zd_lo * zd_lo)
+    n_max = math.sqrt((v_hi + m.d1) ** 2 + (z_hi + m.d2) ** 2)
+    if not n_min > 0.0:  # only with a0 = d1 = d2 = 0 at rest
+        return False
+    d_min = n_min + m.r
+    # D dphi/dz = (D - theta zd/N)/D and D |dphi/dv| = theta vd/(N D): each at most 1, and
+    # at most its numerator's largest over its denominator's smallest on the box.
+    c1 = min(1.0, (n_max + m.r - (z_lo - m.a0) * zd_lo / n_max) / d_min)
+    c2 = min(1.0, (z_hi - m.a0) * (v_hi + m.d1) / (n_min * d_min))
+    q = (c1 * closing + c2 * accel) / d_min
+    if q > _Q_MAX * gain:
+        return False
+    phi_min = (z_lo - m.a0) / (math.sqrt((v_hi + m.d1) ** 2 + zd_lo * zd_lo) + m.r) - m.Delta
+    return math.exp(phi_min) * (gain - q) * (1.0 - _SURE) >= gain
+
+
 @njit(cache=True)
 def holds(v, z, v_lead, m, k, u):
     """``(Theta [-], ok)``: ``ok`` when the row bounds the input from above here (``z >
     a0``) and holds at the input ``u`` [N], ``G(x1(u), u) >= 0``: then every QP solution
     at or below ``u`` meets it, and the bound ``a_imp`` is not needed (one evaluation of
-    ``G`` instead of the root's five to twenty)."""
+    ``G`` instead of the root's five to twenty, and none where :func:`surely_holds`)."""
     big_theta = ncbf.gradient(v, z, m)[0]
     if z - m.a0 <= 0.0:
         return big_theta, False
+    if surely_holds(v, z, v_lead, m, k[0], k[1], u):
+        return big_theta, True
     return big_theta, row_at_next(u, v, z, v_lead, m, k[0], k[1]) >= 0.0
 
 
