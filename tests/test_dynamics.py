@@ -181,3 +181,38 @@ def test_scalar_path_equals_the_batched_path_bit_for_bit(params):
             assert (sv, sz, sd) == (bv[i], bz[i], bd[i]), i
             stopped += sv == 0.0
         assert stopped > 20  # the sample covers braking to a halt and staying at rest
+
+
+def test_a_car_the_braking_bound_keeps_moving_does_not_stop_within_the_period(params):
+    """The flow skips the stop time where ``v0 + dt (a - (2 s0 + k v0) v0) >= 1e-9 v0``
+    (``core/flow.py``): on braking inputs near that bound, DOP853 with a stop event (the
+    reference of the halting tests) finds no stop within the period wherever it holds,
+    and the flow's speed stays positive and matches the integrator's."""
+    rng = np.random.default_rng(5)
+    dt, m_ = params.dt, params.M
+    s0, k = 0.5 * params.r1 / m_, params.r2 / m_
+    v0 = rng.uniform(0.05, 3.0, 400)
+    a_min = -v0 / dt * rng.uniform(0.9, 1.1, 400)  # the bound's acceleration near -v0/dt
+    a = a_min + (2.0 * s0 + k * v0) * v0
+    u = np.maximum(a * m_ + params.r0, params.u_min)
+    skipped = 0
+    for v, force in zip(v0, u, strict=True):
+        acc = (force - params.r0) / m_
+        if v + dt * (acc - (2.0 * s0 + k * v) * v) < 1e-9 * v:
+            continue
+        skipped += 1
+
+        def rhs(_t, y, force=force):
+            return [(force - (params.r0 + params.r1 * y[0] + params.r2 * y[0] ** 2)) / m_, 0.0]
+
+        def stops(_t, y):
+            return y[0]
+
+        stops.terminal, stops.direction = True, -1
+        sol = solve_ivp(
+            rhs, (0.0, dt), [v, 0.0], method="DOP853", rtol=1e-13, atol=1e-13, events=stops
+        )
+        assert sol.status == 0 and sol.t_events[0].size == 0, (v, force)
+        v1, _, _ = step(v, 50.0, 0.0, force, params)
+        assert v1 > 0.0 and abs(v1 - sol.y[0, -1]) < 1e-10, (v, force, v1, sol.y[0, -1])
+    assert 100 < skipped < 400, skipped  # both sides of the bound occur

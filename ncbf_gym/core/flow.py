@@ -135,7 +135,10 @@ def zoh_flow(v0: float, u: float, t: float, m) -> tuple[float, float]:
     k = m.r2 / m.M
     if k == 0.0:
         return _linear(v0, a, -2.0 * s0, t)
-    if a < 0.0:
+    # While braking v' >= a - (2 s0 + k v0) v0 (v <= v0): a car that this bound keeps above
+    # 1e-9 v0 over t stops after t (by a relative 1e-9, far beyond the stop time's
+    # rounding), and needs no stop time.
+    if a < 0.0 and v0 + t * (a - (2.0 * s0 + k * v0) * v0) < 1e-9 * v0:
         t_stop = _stop_time(v0, a, s0, k)
         if t_stop <= t:
             return 0.0, _riccati(v0, a, s0, k, t_stop)[1]
