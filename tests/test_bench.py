@@ -10,7 +10,13 @@ import pytest
 
 from ncbf_gym import ConfigError
 from ncbf_gym.cli import main
-from ncbf_gym.experiments.bench import GOALS, BenchConfig, run_bench, write_bench
+from ncbf_gym.experiments.bench import (
+    GOALS,
+    BenchConfig,
+    paired_quartiles,
+    run_bench,
+    write_bench,
+)
 
 TINY = BenchConfig(
     repeats=2,
@@ -114,11 +120,26 @@ def test_ratios_are_computed_from_this_run(result):
         assert (goal["op"], goal["bound"]) == (op, bound) and math.isfinite(r[name])
 
 
+def test_the_ppo_spread_is_the_quartiles_of_the_per_turn_ratios(result):
+    ppo = result["ppo"]
+    for num, den in (("ppo", "ppo+filter"), ("ppo[vector]", "ppo[vector]+filter")):
+        turns = [a / b for a, b in zip(ppo[num]["samples_s"], ppo[den]["samples_s"], strict=True)]
+        if len(turns) >= 2:  # stdlib quartiles, "inclusive": numpy's linear interpolation
+            q1, _, q3 = statistics.quantiles(turns, n=4, method="inclusive")
+        else:
+            q1 = q3 = turns[0]
+        assert paired_quartiles(ppo[num], ppo[den]) == pytest.approx((q1, q3), rel=1e-12)
+    two = {"samples_s": [1.0, 2.0, 3.0, 4.0, 5.0]}, {"samples_s": [1.0, 1.0, 1.0, 1.0, 1.0]}
+    assert paired_quartiles(*two) == (2.0, 4.0)  # by hand
+
+
 def test_report_files(result, tmp_path):
     paths = write_bench(result, tmp_path)
     assert json.loads(paths["json"].read_text())["ratios"] == result["ratios"]
     text = paths["markdown"].read_text()
     assert "| analytic |" in text and "## Goals" in text and "vector+filter[64]" in text
+    q1, q3 = paired_quartiles(result["ppo"]["ppo"], result["ppo"]["ppo+filter"])
+    assert f"first to third quartile: one env {q1:.3f}-{q3:.3f}; 16 envs" in text
 
 
 def test_bad_config_and_backend_names(tmp_path):

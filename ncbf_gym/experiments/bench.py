@@ -188,10 +188,21 @@ def _figure(samples: list[float], **extra: Any) -> dict[str, Any]:
     return {"step_s": step_s, "samples_s": samples, **extra, "env_steps_per_s": _rate_of(step_s)}
 
 
+def _turn_ratios(num: dict[str, Any], den: dict[str, Any]) -> np.ndarray:
+    """``num / den`` of the samples taken in the same turn."""
+    return np.array(num["samples_s"]) / np.array(den["samples_s"])
+
+
 def paired_ratio(num: dict[str, Any], den: dict[str, Any]) -> float:
     """Median over repeats of ``num / den`` of the samples taken in the same turn."""
-    pairs = zip(num["samples_s"], den["samples_s"], strict=True)
-    return float(np.median([a / b for a, b in pairs]))
+    return float(np.median(_turn_ratios(num, den)))
+
+
+def paired_quartiles(num: dict[str, Any], den: dict[str, Any]) -> tuple[float, float]:
+    """The first and third quartiles of the per-turn ratios of :func:`paired_ratio`: how
+    far one turn's ratio strays from their median on this machine."""
+    q1, q3 = np.percentile(_turn_ratios(num, den), [25.0, 75.0])
+    return float(q1), float(q3)
 
 
 def _states(n: int, seed: int = 0) -> np.ndarray:
@@ -679,6 +690,18 @@ def markdown(result: dict) -> str:
         lines += ["| run | env-steps/s |", "|---|---|"]
         for key in ("ppo", "ppo+filter", "ppo[vector]", "ppo[vector]+filter"):
             lines.append(f"| {key} | {_rate(ppo[key]['env_steps_per_s'])} |")
+        spread = [
+            f"{label} {q1:.3f}-{q3:.3f}"
+            for label, (q1, q3) in (
+                ("one env", paired_quartiles(ppo["ppo"], ppo["ppo+filter"])),
+                ("16 envs", paired_quartiles(ppo["ppo[vector]"], ppo["ppo[vector]+filter"])),
+            )
+        ]
+        lines += [
+            "",
+            "Per-iteration ratios with / without the filter (env-steps/s), first to third "
+            f"quartile: {'; '.join(spread)}.",
+        ]
     start = result.get("startup", {})
     if start:
         lines += [
