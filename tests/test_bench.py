@@ -59,6 +59,8 @@ def test_every_figure_summarises_its_samples(result):
         for key in ("certify_s", "solver_s"):
             fig = b[key]
             assert 0.0 < fig["min"] and fig["max"] < 1.0, (name, key, fig)  # [s] per call
+            assert len(fig["samples_s"]) == TINY.repeats
+            assert fig["median"] == pytest.approx(statistics.median(fig["samples_s"]))
         assert b["states"] == TINY.states and 0 <= b["failures"] <= b["states"]
     # The analytic solver alone from the rows the backends receive: certify's inputs (the
     # row computed only where it binds, within its root's 1e-9 m/s^2); and from the state.
@@ -97,10 +99,13 @@ def test_ratios_are_computed_from_this_run(result):
         "vector_vs_sync": _paired(envs["sync+filter"], envs["vector+filter[64]"]),
         # env-steps/s with the filter / without = seconds without / seconds with
         "ppo_filter_ratio": _paired(ppo["ppo[vector]"], ppo["ppo[vector]+filter"]),
-        "analytic_vs_proxqp": backends["proxqp"]["solver_s"]["median"]
-        / backends["analytic"]["solver_s"]["median"],
-        "certify_proxqp_vs_analytic": backends["proxqp"]["certify_s"]["median"]
-        / backends["analytic"]["certify_s"]["median"],
+        # the backends' figures are taken in turns too
+        "analytic_vs_proxqp": _paired(
+            backends["proxqp"]["solver_s"], backends["analytic"]["solver_s"]
+        ),
+        "certify_proxqp_vs_analytic": _paired(
+            backends["proxqp"]["certify_s"], backends["analytic"]["certify_s"]
+        ),
         "analytic_rel_error_vs_daqp": backends["daqp"]["max_rel_error"],
         "ppo_filter_ratio_single_env": _paired(ppo["ppo"], ppo["ppo+filter"]),
         "certify_one_state_s": backends["analytic"]["certify_s"]["median"],

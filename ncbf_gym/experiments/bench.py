@@ -223,12 +223,16 @@ def _states(n: int, seed: int = 0) -> np.ndarray:
 # ---------------------------------------------------------------------- backends
 def bench_backends(cfg: BenchConfig) -> dict[str, dict[str, Any]]:
     """Latency, error and failures of every backend on the same states (the default filter
-    with the CLF)."""
+    with the CLF). The backends' certify calls are measured in turns, and so are their
+    solvers alone (every backend once per turn): a ratio of two backends pairs the
+    samples of one turn."""
 
     states = [tuple(map(float, row)) for row in _states(cfg.states)]
     exact_filter = SafetyFilter(clf=True)
     exact = np.array([exact_filter.certify(*s).u for s in states])
     out: dict[str, dict[str, Any]] = {}
+    calls: dict[str, Callable[[], float]] = {}
+    solvers: dict[str, Callable[[], float]] = {}
     for name in measured_backend_names():
         flt = SafetyFilter(clf=True, solver=name)
         # A whole certify call per state, as a wrapper makes it.
@@ -276,11 +280,10 @@ def bench_backends(cfg: BenchConfig) -> dict[str, dict[str, Any]]:
                     timed_solve(backend, P, q, G, h)  # never raises: failures are statuses
                 return (_clock() - t0) / len(problems)
 
+        calls[name], solvers[name] = call, solver_only
         err = np.abs(u - exact)
         failed = sum(str(r.status).startswith("failed") for r in results)
         out[name] = {
-            "certify_s": _repeat(call, cfg.repeats),
-            "solver_s": _repeat(solver_only, cfg.repeats),
             "max_abs_error_N": float(err.max()),
             "max_rel_error": float(np.max(err / np.maximum(1.0, np.abs(exact)))),
             "failures": int(failed),
@@ -288,7 +291,11 @@ def bench_backends(cfg: BenchConfig) -> dict[str, dict[str, Any]]:
             "states": len(states),
             **extra,
         }
-        logger.info("backend %s: %.1f us per certify", name, 1e6 * out[name]["certify_s"]["median"])
+    for key, measure in (("certify_s", calls), ("solver_s", solvers)):
+        for name, samples in _interleaved(measure, cfg.repeats).items():
+            out[name][key] = {**_stats(samples), "samples_s": samples}
+    for name, figures in out.items():
+        logger.info("backend %s: %.1f us per certify", name, 1e6 * figures["certify_s"]["median"])
     return out
 
 
@@ -495,11 +502,10 @@ def _ratios(backends: dict, envs: dict, ppo: dict, startup: dict) -> dict[str, f
         "cold_start_s": startup.get("cold_s"),
     }
     if "proxqp" in backends:
-        ratios["analytic_vs_proxqp"] = med(backends["proxqp"], "solver_s") / med(
-            backends["analytic"], "solver_s"
-        )
-        ratios["certify_proxqp_vs_analytic"] = med(backends["proxqp"], "certify_s") / med(
-            backends["analytic"], "certify_s"
+        proxqp, analytic = backends["proxqp"], backends["analytic"]
+        ratios["analytic_vs_proxqp"] = paired_ratio(proxqp["solver_s"], analytic["solver_s"])
+        ratios["certify_proxqp_vs_analytic"] = paired_ratio(
+            proxqp["certify_s"], analytic["certify_s"]
         )
     if "daqp" in backends:
         ratios["analytic_rel_error_vs_daqp"] = backends["daqp"]["max_rel_error"]
