@@ -13,6 +13,7 @@ from ncbf_gym.cli import main
 from ncbf_gym.experiments.bench import (
     GOALS,
     BenchConfig,
+    _per_call_sampler,
     paired_quartiles,
     run_bench,
     write_bench,
@@ -136,6 +137,22 @@ def test_the_ppo_spread_is_the_quartiles_of_the_per_turn_ratios(result):
         assert paired_quartiles(ppo[num], ppo[den]) == pytest.approx((q1, q3), rel=1e-12)
     two = {"samples_s": [1.0, 2.0, 3.0, 4.0, 5.0]}, {"samples_s": [1.0, 1.0, 1.0, 1.0, 1.0]}
     assert paired_quartiles(*two) == (2.0, 4.0)  # by hand
+
+
+def test_a_per_call_sample_lasts_20_ms_of_warm_passes():
+    """A pass of 400 calls of 1 us (0.4 ms) sets 50 timed passes, taken after an untimed
+    one; the sample is their mean."""
+    calls = []
+
+    def one_pass() -> float:
+        calls.append(1)
+        return 1e-6 * (1.0 + len(calls) % 2)  # 1 or 2 us, alternately
+
+    sample = _per_call_sampler(one_pass, 400)
+    assert len(calls) == 2  # warm-up (2 us), then the pass that sets the count: 1 us -> 50
+    value = sample()
+    assert len(calls) == 2 + 1 + 50  # untimed, then 50 passes of 1 and 2 us by turns
+    assert value == pytest.approx(1.5e-6)
 
 
 def test_report_files(result, tmp_path):

@@ -29,6 +29,7 @@ import dataclasses
 import functools
 import json
 import logging
+import math
 import os
 import platform
 import subprocess
@@ -182,6 +183,27 @@ def _interleaved(measure: dict[str, Callable[[], float]], repeats: int) -> dict[
     return samples
 
 
+_SAMPLE_S = 0.02
+"""[s] The shortest sample of a per-call figure: a pass over the bench's states by the
+analytic solver takes about 0.1 ms, short enough that a sample of one pass taken right
+after another backend's runs cold (a median of 1.32 us per call in one run against 0.54 us
+with warm passes in the next)."""
+
+
+def _per_call_sampler(one_pass: Callable[[], float], calls: int) -> Callable[[], float]:
+    """A sampler of seconds per call that repeats ``one_pass`` (seconds per call of one pass
+    of ``calls`` calls) until the sample lasts :data:`_SAMPLE_S`, after an untimed pass;
+    the number of passes is fixed from one measured pass."""
+    one_pass()
+    passes = max(1, math.ceil(_SAMPLE_S / max(one_pass() * calls, 1e-9) - 1e-9))
+
+    def sample() -> float:
+        one_pass()  # untimed: the caches of the other backends' code and data go
+        return sum(one_pass() for _ in range(passes)) / passes
+
+    return sample
+
+
 def _figure(samples: list[float], **extra: Any) -> dict[str, Any]:
     """Seconds per env-step: median, range, the samples and the rate."""
     step_s = _stats(samples)
@@ -280,7 +302,8 @@ def bench_backends(cfg: BenchConfig) -> dict[str, dict[str, Any]]:
                     timed_solve(backend, P, q, G, h)  # never raises: failures are statuses
                 return (_clock() - t0) / len(problems)
 
-        calls[name], solvers[name] = call, solver_only
+        calls[name] = _per_call_sampler(call, len(states))
+        solvers[name] = _per_call_sampler(solver_only, len(states))
         err = np.abs(u - exact)
         failed = sum(str(r.status).startswith("failed") for r in results)
         out[name] = {
