@@ -292,7 +292,8 @@ def bench_backends(cfg: BenchConfig) -> dict[str, dict[str, Any]]:
                     solve(*s)
                 return (_clock() - t0) / len(states)
 
-            extra["solver_with_rows_s"] = _repeat(with_rows, cfg.repeats)
+            sampler = _per_call_sampler(with_rows, len(states))
+            extra["solver_with_rows_s"] = _repeat(sampler, cfg.repeats)
         else:
             problems = [flt.problem(*s).matrices() for s in states]
 
