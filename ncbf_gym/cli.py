@@ -35,6 +35,7 @@ import contextlib
 import dataclasses
 import json
 import logging
+import os
 import signal
 import sys
 import time
@@ -48,7 +49,7 @@ from ncbf_gym import __version__
 from ncbf_gym.errors import EXTRAS, ConfigError, MissingExtraError, NCBFError, require_extra
 from ncbf_gym.filter.presets import FILTER_DESCRIPTIONS
 
-__all__ = ["main", "build_parser"]
+__all__ = ["main", "run", "build_parser"]
 
 logger = logging.getLogger("ncbf_gym.cli")
 
@@ -1053,5 +1054,24 @@ def _signals_ignored():
             signal.signal(s, handler)
 
 
+def run() -> None:
+    """The ``ncbf-gym`` program: :func:`main` on ``sys.argv``, its code as the exit code.
+
+    After an interrupt (codes 130 and 143) the run is already discarded and said so; the
+    process then ends at once with that code (``os._exit``, after flushing stdout and
+    stderr). Through a normal interpreter exit the process once died by SIGINT instead
+    (the interrupt test of ``train`` in CI: the line printed, then exit status -2), which
+    is what CPython does at exit when it has recorded a KeyboardInterrupt as unhandled;
+    the likely cause, not pinned down, is a KeyboardInterrupt raised inside code that a C
+    extension ran, before :func:`main` caught it.
+    """
+    code = main()
+    if code in (EXIT_INTERRUPTED, EXIT_TERMINATED):
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(code)
+    sys.exit(code)
+
+
 if __name__ == "__main__":  # pragma: no cover
-    sys.exit(main())
+    run()
