@@ -283,15 +283,11 @@ class SafetyFilterWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
 
     def step(self, action: Any) -> tuple[Any, float, bool, bool, dict[str, Any]]:
         a_raw = scalar_action(action, self._expected, self._shape)
-        lo, hi = self._lo, self._hi
-        clipped = a_raw < lo or a_raw > hi  # clipped to the Box, as ClipAction does
-        a = lo if a_raw < lo else (hi if a_raw > hi else a_raw)
-        u_nom = self.force_map.force(a)  # [N]
         inner = self._inner
         v, z, v_lead = inner.acc_state
-        solve = self._solve
+        rule = self._rule
         if (
-            solve is not None
+            rule is not None
             and type(v) is float
             and type(z) is float
             and type(v_lead) is float
@@ -299,11 +295,12 @@ class SafetyFilterWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
             and v_lead >= 0.0
             and math.isfinite(v + z + v_lead)
         ):
-            # The lean path (analytic backend, float state): the filter's compiled solver,
-            # the same numbers as certify() without building a FilterResult.
-            u_safe, feasible, slack, barrier, guard, code, relaxation = solve(
-                *self._solve_args, v, z, v_lead, u_nom
-            )
+            # The lean path (analytic backend, float state): the compiled rule of one
+            # action, the numbers of certify() and of the vector wrapper in one call.
+            (
+                clipped, a, u_nom, u_safe, a_safe, correction, intervened,
+                feasible, slack, barrier, guard, code, relaxation,
+            ) = rule(*self._rule_args, a_raw, v, z, v_lead)  # fmt: skip
             active = record.ACTIVE_CODES[code]
             if feasible:
                 status, status_code = "optimal", record.OPTIMAL
@@ -311,6 +308,10 @@ class SafetyFilterWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
                 status, status_code = "infeasible", record.INFEASIBLE
             fallback, failed, solve_time = not feasible, False, 0.0
         else:
+            lo, hi = self._lo, self._hi
+            clipped = a_raw < lo or a_raw > hi  # clipped to the Box, as ClipAction does
+            a = lo if a_raw < lo else (hi if a_raw > hi else a_raw)
+            u_nom = self.force_map.force(a)  # [N]
             res = self.safety_filter.certify(v, z, v_lead, u_nom)
             u_safe, feasible, slack = float(res.u), bool(res.feasible), float(res.slack)
             barrier, guard, active = float(res.barrier), float(res.guard), str(res.active)
@@ -319,12 +320,13 @@ class SafetyFilterWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
             failed = status.startswith("failed")
             status_code = status
             solve_time = float(res.solve_time) if self.time_solver else 0.0
+            a_safe = a if u_safe == u_nom else self.force_map.action(u_safe, clip=True)
+            correction = u_safe - u_nom
+            intervened = abs(correction) > INTERVENTION_TOL
         self.last_status = status
         if u_safe == u_nom and not clipped:  # left alone: the action goes on as it came
-            a_safe = a
             obs, reward, terminated, truncated, info = self.env.step(action)
         else:
-            a_safe = a if u_safe == u_nom else self.force_map.action(u_safe, clip=True)
             obs, reward, terminated, truncated, info = self.env.step(
                 np.array([a_safe]) if self._shape == (1,) else np.full(self._shape, a_safe)
             )
@@ -337,13 +339,10 @@ class SafetyFilterWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
             info = StepInfo(info)
         # Clipped here, or (an env's own flag) by the env itself.
         info["action_clipped"] = clipped or bool(info.get("action_clipped", False))
-        correction = u_safe - u_nom
-        abs_corr = abs(correction)
-        intervened = abs_corr > INTERVENTION_TOL
         totals = self._totals
         relaxed = relaxation > 0.0
         gap = float(inner.acc_state[1])
-        totals.add(intervened, feasible, fallback, relaxed, failed, abs_corr, gap)
+        totals.add(intervened, feasible, fallback, relaxed, failed, abs(correction), gap)
         record.write_step(
             info,
             a_raw,
@@ -395,8 +394,8 @@ class SafetyFilterWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         state = self.__dict__.copy()
         state["_log_file"] = None
         state["safety_filter"] = None
-        state["_solve"] = None
-        state["_solve_args"] = ()
+        state["_rule"] = None
+        state["_rule_args"] = ()
         return state
 
     def __setstate__(self, state: dict[str, Any]) -> None:
@@ -407,8 +406,8 @@ class SafetyFilterWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
     def _bind_solver(self) -> None:
         # The filter's lean scalar solver, or None: a numeric backend, or solve times
         # asked for, go through SafetyFilter.certify.
-        compiled = None if self.time_solver else self.safety_filter.compiled_solver()
-        self._solve, self._solve_args = (None, ()) if compiled is None else compiled
+        compiled = None if self.time_solver else self.safety_filter.action_solver(self.force_map)
+        self._rule, self._rule_args = (None, ()) if compiled is None else compiled
 
 
 class FilteredEnv(gym.Env):

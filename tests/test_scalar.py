@@ -10,6 +10,7 @@ import pytest
 import reference as ref
 
 from ncbf_gym import ACCParams, SafetyFilter
+from ncbf_gym.actions import ForceMap
 from ncbf_gym.filter import record
 
 PARAMS = ACCParams()
@@ -179,3 +180,37 @@ def test_compiled_solver_gives_certify_numbers_with_codes(barrier):
         assert record.ACTIVE_NAMES[code] == res.active
         assert relax == res.relaxation
     assert SafetyFilter(solver="daqp").compiled_solver() is None
+
+
+@pytest.mark.parametrize("box", [(-1.0, 1.0), (-2.0, 0.5)])
+def test_action_solver_is_the_box_the_force_map_and_certify_written_out(box):
+    """``action_solver(force_map)`` (the scalar wrapper's step, the vector wrapper's loop
+    body) against its rules written out here: the action clipped to the box, the force
+    of the linear map of the box onto ``[u_min, u_max]``, ``certify`` of that force (the
+    same numbers), and the safe force mapped back and clipped."""
+    lo, hi = box
+    flt = SafetyFilter(guard="sampled", clf=True)
+    rule, args = flt.action_solver(ForceMap.of(PARAMS, lo, hi))
+    rng = np.random.default_rng(11)
+    seen = set()
+    for v, z, vl, _ in _states(400, 12):
+        v, vl = max(v, 0.0), max(vl, 0.0)
+        a = float(rng.uniform(lo - 1.0, hi + 1.0))
+        out = rule(*args, a, float(v), float(z), float(vl))
+        clipped, a_box, u_nom, u, a_safe, corr, intervened = out[:7]
+        feasible, slack, barrier_value, guard_value, code, relax = out[7:]
+        assert clipped == (a < lo or a > hi)
+        assert a_box == min(max(a, lo), hi)
+        frac = (a_box - lo) / (hi - lo)  # 0 at the box's low end, 1 at its high end
+        assert u_nom == pytest.approx(PARAMS.u_min + frac * (PARAMS.u_max - PARAMS.u_min), abs=1e-9)
+        res = flt.certify(float(v), float(z), float(vl), u_nom)
+        assert (u, feasible, slack, barrier_value, guard_value, relax) == (
+            res.u, res.feasible, res.slack, res.barrier, res.guard, res.relaxation,
+        )  # fmt: skip
+        assert record.ACTIVE_NAMES[code] == res.active
+        assert corr == u - u_nom and intervened == (abs(u - u_nom) > 1e-2)
+        back = lo + (u - PARAMS.u_min) / (PARAMS.u_max - PARAMS.u_min) * (hi - lo)
+        assert a_safe == (a_box if u == u_nom else pytest.approx(min(max(back, lo), hi), abs=1e-12))
+        seen.add((clipped, intervened))
+    assert seen == {(False, False), (False, True), (True, False), (True, True)}
+    assert SafetyFilter(solver="daqp").action_solver(ForceMap.of(PARAMS)) is None

@@ -24,7 +24,7 @@ from numba import njit, prange
 from ncbf_gym.actions import box_rule, clipped_action_rule, force_rule
 from ncbf_gym.core.model import CHUNK, THREADS_FROM
 
-__all__ = ["F_ROWS", "B_ROWS", "I_ROWS", "Certified", "certify_actions"]
+__all__ = ["F_ROWS", "B_ROWS", "I_ROWS", "Certified", "action_rule_of", "certify_actions"]
 
 F_ROWS = (
     "action_raw",
@@ -60,9 +60,29 @@ class Certified(NamedTuple):
 
 
 @functools.cache
-def _loops(solve: Any) -> tuple[Any, Any]:
-    """The one-thread and the threaded loop around ``solve`` (compiled once per process
-    and (barrier, guard) pair, as the loops of :func:`ncbf_gym.core.qp.kernels`)."""
+def _loops(solve: Any) -> tuple[Any, Any, Any]:
+    """The one-action rule around ``solve`` and the one-thread and threaded loops of it
+    (compiled once per process and (barrier, guard) pair, as the loops of
+    :func:`ncbf_gym.core.qp.kernels`)."""
+
+    @njit
+    def certify_one(lo, hi, u_mid, a_mid, gain, tol, kb, kg, spec, m, a, v, z, v_lead):
+        # What the wrappers do to one action (finite) in one valid state: clip it to the
+        # box, map it to a force, certify the force, map the safe force back.
+        clipped = a < lo or a > hi
+        a_box = box_rule(a, lo, hi)
+        u_nom = force_rule(a_box, u_mid, a_mid, gain)
+        u, feasible, slack, h_b, h_g, code, relaxation = solve(kb, kg, spec, m, v, z, v_lead, u_nom)
+        if u == u_nom:
+            a_safe = a_box
+        else:
+            a_safe = clipped_action_rule(u, u_mid, a_mid, gain, lo, hi)
+        correction = u - u_nom
+        intervened = abs(correction) > tol
+        return (
+            clipped, a_box, u_nom, u, a_safe, correction, intervened,
+            feasible, slack, h_b, h_g, code, relaxation,
+        )  # fmt: skip
 
     @njit
     def certify_range(
@@ -78,21 +98,13 @@ def _loops(solve: Any) -> tuple[Any, Any]:
             if not (vi >= 0.0 and wi >= 0.0 and math.isfinite(vi + zi + wi)):
                 invalid += 1
                 continue
-            clipped = a < lo or a > hi
-            a_box = box_rule(a, lo, hi)
-            u_nom = force_rule(a_box, u_mid, a_mid, gain)
-            u, feasible, slack, h_b, h_g, code, relaxation = solve(
-                kb, kg, spec, m, vi, zi, wi, u_nom
-            )
-            if u == u_nom:
-                a_safe = a_box
-            else:
-                a_safe = clipped_action_rule(u, u_mid, a_mid, gain, lo, hi)
-            correction = u - u_nom
+            out = certify_one(lo, hi, u_mid, a_mid, gain, tol, kb, kg, spec, m, a, vi, zi, wi)
+            clipped, _, u_nom, u, a_safe, correction, intervened = out[:7]
+            feasible, slack, h_b, h_g, code, relaxation = out[7:]
             f[0, i], f[1, i], f[2, i], f[3, i] = a, u_nom, u, a_safe
             f[4, i], f[5, i], f[6, i], f[7, i] = correction, relaxation, h_b, h_g
             f[8, i], f[9, i] = slack, abs(correction)
-            b[0, i], b[1, i], b[2, i] = clipped, abs(correction) > tol, feasible
+            b[0, i], b[1, i], b[2, i] = clipped, intervened, feasible
             b[3, i], b[4, i] = not feasible, relaxation > 0.0
             out_i[0, i] = code
             out_i[1, i] = optimal if feasible else infeasible
@@ -132,7 +144,20 @@ def _loops(solve: Any) -> tuple[Any, Any]:
             )
         return invalid
 
-    return certify_all, certify_threads
+    return certify_one, certify_all, certify_threads
+
+
+def action_rule_of(solve: Any) -> Any:
+    """The compiled rule of one action around ``solve`` (the body of :func:`certify_actions`
+    for one environment).
+
+    ``rule(low, high, u_mid, a_mid, gain, tol, kb, kg, spec, m, a, v, z, v_lead)`` takes the
+    action box [-], ``ForceMap.consts``, the intervention tolerance [N], the bound
+    arguments of ``solve``, a finite action and a valid state (``v, v_lead >= 0``, all
+    finite; unchecked), and returns ``(clipped, a_box, u_nominal, u_safe, action_safe,
+    correction, intervened, feasible, slack, barrier, guard, active code, relaxation)``.
+    """
+    return _loops(solve)[0]
 
 
 def certify_actions(
@@ -168,7 +193,7 @@ def certify_actions(
     f = np.empty((len(F_ROWS), n))
     b = np.empty((len(B_ROWS), n), dtype=bool)
     out_i = np.empty((len(I_ROWS), n), dtype=np.int64)
-    certify_all, certify_threads = _loops(solve)
+    _, certify_all, certify_threads = _loops(solve)
     loop = certify_threads if n >= THREADS_FROM else certify_all
     v, z, v_lead = states
     invalid = loop(actions, resets, box, force_consts, v, z, v_lead, *args, consts, f, b, out_i)

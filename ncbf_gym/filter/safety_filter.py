@@ -49,7 +49,7 @@ from ncbf_gym.filter.backends import (
     make_backend,
     timed_solve,
 )
-from ncbf_gym.filter.batch import Certified, certify_actions
+from ncbf_gym.filter.batch import Certified, action_rule_of, certify_actions
 from ncbf_gym.filter.presets import UNSET, preset_arguments
 from ncbf_gym.params import ACCParams
 
@@ -352,6 +352,30 @@ class SafetyFilter:
         its name in :data:`~ncbf_gym.filter.record.ACTIVE_NAMES`).
         """
         return None if self.backend is not None else (self._solve_one, self._args)
+
+    def action_solver(self, force_map: ForceMap) -> tuple[Any, tuple] | None:
+        """The compiled rule of one action of the box of ``force_map``, and its bound
+        arguments, or ``None`` with a numeric backend: what
+        :class:`~ncbf_gym.wrappers.SafetyFilterWrapper` does to an action, in one call.
+
+        ``rule, args = f.action_solver(force_map)``; ``rule(*args, a, v, z, v_lead)`` takes
+        a finite action [-] and floats with ``v, v_lead >= 0`` (unchecked) and returns
+        ``(clipped, a_box, u_nominal, u_safe, action_safe, correction, intervened,
+        feasible, slack, barrier, guard, code, relaxation)``
+        (:func:`ncbf_gym.filter.batch.action_rule_of`): the action clipped to the box, its
+        force certified as :meth:`certify` does, the safe force mapped back (the clipped
+        action itself where the force is unchanged), the same numbers as the vector
+        wrapper's :meth:`certify_actions`.
+        """
+        if self.backend is not None:
+            return None
+        key = ("action", force_map.low, force_map.high, force_map.consts)
+        if key not in self._batch:
+            args = (force_map.low, force_map.high, *force_map.consts, INTERVENTION_TOL)
+            args = (*(float(x) for x in args), *self._args)
+            rule = action_rule_of(self._kernels.solve)
+            self._batch[key] = (entry_point(rule, *args, 0.0, 1.0, 1.0, 1.0), args)
+        return self._batch[key]
 
     def rows_solver(self) -> tuple[Any, tuple] | None:
         """The compiled exact solution of one QP from its rows, and its bound arguments, or
