@@ -112,6 +112,8 @@ def test_cbfpy_pairs_and_exactness_are_measured(result):
         "cbfpy jit[one state]",
         "certify[batch]",
         "cbfpy jit(vmap)[batch]",
+        "headway+CLF[one state]",
+        "headway+CLF[batch]",
     }
     for key, fig in figs.items():
         assert 0.0 < fig["call_s"]["min"] <= fig["call_s"]["max"] < 1e-2, key
@@ -126,6 +128,17 @@ def test_cbfpy_pairs_and_exactness_are_measured(result):
             )
         )
     )
+    assert r["cbfpy_vmap_vs_headway_batch"] == pytest.approx(
+        statistics.median(
+            b / a
+            for a, b in zip(
+                figs["headway+CLF[batch]"]["samples_s"],
+                figs["cbfpy jit(vmap)[batch]"]["samples_s"],
+                strict=True,
+            )
+        )
+    )
+    assert "cbfpy jit / ours on one state" in peers_markdown(result["peers"])
     err = cb["rel_error_vs_daqp"]
     assert err["one_state"] < 1e-9 and err["batch"] < 1e-9
     assert r["peers_rel_error_vs_daqp"] == max(err["one_state"], err["batch"])

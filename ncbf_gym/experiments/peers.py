@@ -366,6 +366,12 @@ def bench_cbfpy(cfg: PeersConfig) -> dict[str, Any]:
         batched(z_many, zd_many).block_until_ready()
     columns = [np.ascontiguousarray(many[:, k]) for k in range(4)]
     ours.certify(*columns)  # the batch loop compiles on its first call
+    # cbfpy's own problem solved by ours: the headway CBF + CLF with its parameters and
+    # u_ref = Fr(v) (the same inputs, compare_headway), on the same states.
+    headway = headway_like_cbfpy(config)
+    h_columns = [*columns[:3], headway.reference(columns[0])]
+    h_rows = [(v, z, vl, float(headway.reference(v))) for v, z, vl, _ in one_rows]
+    headway.certify(*h_columns)
 
     def ours_one() -> float:
         t0 = bench._clock()
@@ -385,6 +391,17 @@ def bench_cbfpy(cfg: PeersConfig) -> dict[str, Any]:
         ours.certify(*columns)
         return (bench._wall() - t0) / len(many)
 
+    def headway_one() -> float:
+        t0 = bench._clock()
+        for s in h_rows:
+            headway.certify(*s)
+        return (bench._clock() - t0) / len(h_rows)
+
+    def headway_many() -> float:
+        t0 = bench._wall()
+        headway.certify(*h_columns)
+        return (bench._wall() - t0) / len(many)
+
     def cbfpy_many() -> float:
         with jax.enable_x64(True):
             t0 = bench._wall()
@@ -397,6 +414,8 @@ def bench_cbfpy(cfg: PeersConfig) -> dict[str, Any]:
             "cbfpy jit[one state]": cbfpy_one,
             "certify[batch]": ours_many,
             "cbfpy jit(vmap)[batch]": cbfpy_many,
+            "headway+CLF[one state]": headway_one,
+            "headway+CLF[batch]": headway_many,
         },
         cfg.repeats,
     )
@@ -605,6 +624,9 @@ def peer_ratios(peers: dict[str, Any]) -> dict[str, float | None]:
 
     ratios["peers_certify_vs_cbfpy_jit"] = pair("cbfpy jit[one state]", "certify[one state]")
     ratios["peers_batch_vs_cbfpy_vmap"] = pair("cbfpy jit(vmap)[batch]", "certify[batch]")
+    if "headway+CLF[batch]" in figs:  # reported: cbfpy's own problem, solved by ours
+        ratios["cbfpy_jit_vs_headway_one"] = pair("cbfpy jit[one state]", "headway+CLF[one state]")
+        ratios["cbfpy_vmap_vs_headway_batch"] = pair("cbfpy jit(vmap)[batch]", "headway+CLF[batch]")
     err = peers["cbfpy"]["rel_error_vs_daqp"]
     ratios["peers_rel_error_vs_daqp"] = max(err["one_state"], err["batch"])
     gm = peers["gym_make"]
@@ -726,6 +748,16 @@ def peers_markdown(peers: dict[str, Any]) -> str:
         "",
         _why_headway_differs(h),
     ]
+    r = peers["ratios"]
+    if "cbfpy_vmap_vs_headway_batch" in r:
+        lines += [
+            "",
+            "cbfpy's own problem solved by ours (the `headway+CLF` rows: the controller above, "
+            "timed like the others), reported beside the goals, which time our default filter "
+            f"(the implicit NCBF and the guard): cbfpy jit / ours on one state "
+            f"{r['cbfpy_jit_vs_headway_one']:.3g}; cbfpy jit(vmap) / ours per state in a batch "
+            f"{r['cbfpy_vmap_vs_headway_batch']:.3g}.",
+        ]
     gm = peers["gym_make"]
     mem = peers["memory"]
     lines += [
