@@ -119,24 +119,10 @@ def test_cbfpy_pairs_and_exactness_are_measured(result):
         assert 0.0 < fig["call_s"]["min"] <= fig["call_s"]["max"] < 1e-2, key
     r = result["ratios"]
     assert r["peers_certify_vs_cbfpy_jit"] == pytest.approx(
-        statistics.median(
-            b / a
-            for a, b in zip(
-                figs["certify[one state]"]["samples_s"],
-                figs["cbfpy jit[one state]"]["samples_s"],
-                strict=True,
-            )
-        )
+        _paired(figs["cbfpy jit[one state]"], figs["certify[one state]"])
     )
     assert r["cbfpy_vmap_vs_headway_batch"] == pytest.approx(
-        statistics.median(
-            b / a
-            for a, b in zip(
-                figs["headway+CLF[batch]"]["samples_s"],
-                figs["cbfpy jit(vmap)[batch]"]["samples_s"],
-                strict=True,
-            )
-        )
+        _paired(figs["cbfpy jit(vmap)[batch]"], figs["headway+CLF[batch]"])
     )
     assert "cbfpy jit / ours on one state" in peers_markdown(result["peers"])
     err = cb["rel_error_vs_daqp"]

@@ -346,6 +346,29 @@ def _rel_error(u: np.ndarray, exact: np.ndarray) -> float:
     return float(np.max(np.abs(u - exact) / np.maximum(1.0, np.abs(exact))))
 
 
+def _one_by_one(flt: SafetyFilter, rows: list[tuple[float, ...]]) -> Any:
+    """A sampler of CPU seconds per ``certify`` call of ``flt`` on the states ``rows``."""
+
+    def sample() -> float:
+        t0 = bench._clock()
+        for s in rows:
+            flt.certify(*s)
+        return (bench._clock() - t0) / len(rows)
+
+    return sample
+
+
+def _batched(flt: SafetyFilter, columns: list[np.ndarray]) -> Any:
+    """A sampler of wall seconds per state of one batched ``certify`` of ``flt``."""
+
+    def sample() -> float:
+        t0 = bench._wall()
+        flt.certify(*columns)
+        return (bench._wall() - t0) / columns[0].size
+
+    return sample
+
+
 def bench_cbfpy(cfg: PeersConfig) -> dict[str, Any]:
     """The one-state and batched pairs against cbfpy's ACC controller, the daqp check, and
     the input difference of the headway CBF + CLF controllers."""
@@ -373,34 +396,12 @@ def bench_cbfpy(cfg: PeersConfig) -> dict[str, Any]:
     h_rows = [(v, z, vl, float(headway.reference(v))) for v, z, vl, _ in one_rows]
     headway.certify(*h_columns)
 
-    def ours_one() -> float:
-        t0 = bench._clock()
-        for s in one_rows:
-            ours.certify(*s)
-        return (bench._clock() - t0) / len(one_rows)
-
     def cbfpy_one() -> float:
         with jax.enable_x64(True):
             t0 = bench._clock()
             for z, zd in zip(z_one, zd_one, strict=True):
                 single(z, zd).block_until_ready()
             return (bench._clock() - t0) / len(z_one)
-
-    def ours_many() -> float:
-        t0 = bench._wall()
-        ours.certify(*columns)
-        return (bench._wall() - t0) / len(many)
-
-    def headway_one() -> float:
-        t0 = bench._clock()
-        for s in h_rows:
-            headway.certify(*s)
-        return (bench._clock() - t0) / len(h_rows)
-
-    def headway_many() -> float:
-        t0 = bench._wall()
-        headway.certify(*h_columns)
-        return (bench._wall() - t0) / len(many)
 
     def cbfpy_many() -> float:
         with jax.enable_x64(True):
@@ -410,12 +411,12 @@ def bench_cbfpy(cfg: PeersConfig) -> dict[str, Any]:
 
     samples = bench._interleaved(
         {
-            "certify[one state]": ours_one,
+            "certify[one state]": _one_by_one(ours, one_rows),
             "cbfpy jit[one state]": cbfpy_one,
-            "certify[batch]": ours_many,
+            "certify[batch]": _batched(ours, columns),
             "cbfpy jit(vmap)[batch]": cbfpy_many,
-            "headway+CLF[one state]": headway_one,
-            "headway+CLF[batch]": headway_many,
+            "headway+CLF[one state]": _one_by_one(headway, h_rows),
+            "headway+CLF[batch]": _batched(headway, h_columns),
         },
         cfg.repeats,
     )
