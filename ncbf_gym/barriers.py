@@ -140,8 +140,8 @@ def braking_guard(v, z, v_lead, params: ACCParams, lead_decel: float | None = No
     Returns:
         ``Lie(h_b [m], Lf h_b [m/s], Lg h_b [m/(N s)])``.
     """
-    k = np.zeros(K_SIZE)
-    k[0] = params.cd * params.g if lead_decel is None else float(lead_decel)
+    decel = params.cd * params.g if lead_decel is None else float(lead_decel)
+    k = (decel,) + (0.0,) * (K_SIZE - 1)
     return _evaluate(BRAKING.lie, k, v, z, v_lead, params)
 
 
@@ -182,4 +182,4 @@ def clf(v, params: ACCParams) -> Lie:
         ``Lie(V [m^2/s^2], Lf V [m^2/s^3], Lg V [m^2/(N s^3)])``.
     """
     zeros = np.zeros(np.shape(v))
-    return _evaluate(clf_kernel.lie, np.zeros(K_SIZE), v, zeros, zeros, params)
+    return _evaluate(clf_kernel.lie, (0.0,) * K_SIZE, v, zeros, zeros, params)

@@ -389,21 +389,21 @@ def kernels(barrier_lie: Any, guard_lie: Any, barrier_holds: Any = None) -> Kern
     solution with it (docs/design.md, "The row computed only where it can bind").
     """
 
-    @njit
+    @njit(inline="always")
     def with_row(kb, kg, spec, m, v, z, v_lead, u_ref, grd):
         bar = barrier_lie(v, z, v_lead, m, kb)
         return solve_rows(rows(spec, m, v, z, v_lead, u_ref, bar, grd), spec, m, u_ref)
 
     if barrier_holds is None:
 
-        @njit
+        @njit(inline="always")
         def solve(kb, kg, spec, m, v, z, v_lead, u_ref):
             grd = guard_lie(v, z, v_lead, m, kg)
             return with_row(kb, kg, spec, m, v, z, v_lead, u_ref, grd)
 
     else:
 
-        @njit
+        @njit(inline="always")
         def solve(kb, kg, spec, m, v, z, v_lead, u_ref):
             grd = guard_lie(v, z, v_lead, m, kg)
             free = solve_rows(rows(spec, m, v, z, v_lead, u_ref, _VACUOUS, grd), spec, m, u_ref)
@@ -413,7 +413,7 @@ def kernels(barrier_lie: Any, guard_lie: Any, barrier_holds: Any = None) -> Kern
                     return free[0], free[1], free[2], h, free[4], free[5], free[6]
             return with_row(kb, kg, spec, m, v, z, v_lead, u_ref, grd)
 
-    @njit
+    @njit(inline="always")
     def solve_into(kb, kg, spec, m, v, z, v_lead, u_ref, out_f, out_code, i):
         res = solve(kb, kg, spec, m, v[i], z[i], v_lead[i], u_ref[i])
         out_f[0, i], out_f[1, i], out_f[2, i], out_f[3, i], out_f[4, i] = res[:5]

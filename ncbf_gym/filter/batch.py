@@ -65,7 +65,7 @@ def _loops(solve: Any) -> tuple[Any, Any, Any]:
     (compiled once per process and (barrier, guard) pair, as the loops of
     :func:`ncbf_gym.core.qp.kernels`)."""
 
-    @njit
+    @njit(inline="always")
     def certify_one(lo, hi, u_mid, a_mid, gain, tol, kb, kg, spec, m, a, v, z, v_lead):
         # What the wrappers do to one action (finite) in one valid state: clip it to the
         # box, map it to a force, certify the force, map the safe force back.

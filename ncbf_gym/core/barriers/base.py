@@ -41,7 +41,8 @@ class Barrier:
             of h per s per N], at speed ``v`` [m/s], gap ``z`` [m] and lead speed
             ``v_lead`` [m/s], for the kernel constants ``m``
             (:class:`~ncbf_gym.core.model.Model`) and the option vector ``k``
-            (float64, length :data:`K_SIZE`, from :attr:`pack`). A sampled-data guard
+            (a tuple of :data:`K_SIZE` floats, from :attr:`pack`: a tuple, not an array,
+            so that passing it costs no reference counting). A sampled-data guard
             returns any affine row ``(h, b, g)`` of ``b + g u >= 0`` in those places
             (:mod:`~ncbf_gym.core.barriers.sampled`: ``b = a_max``, ``g = -1/M``, gain 0).
         options: The option names and their defaults (e.g. ``{"time_headway": 1.8}``);
@@ -76,8 +77,9 @@ class Barrier:
 
     def configure(
         self, params: ACCParams, options: Mapping[str, Any] | None = None
-    ) -> tuple[np.ndarray, float]:
-        """The option vector ``k`` and the gain [1/s] for ``params`` and ``options``.
+    ) -> tuple[tuple[float, ...], float]:
+        """The option vector ``k`` (:data:`K_SIZE` floats) and the gain [1/s] for
+        ``params`` and ``options``.
 
         Raises:
             ConfigError: An unknown option, or a value that is not a finite number > 0.
@@ -97,8 +99,7 @@ class Barrier:
                 )
             values[key] = float(value)
         packed = tuple(float(x) for x in self.pack(params, values))
-        k = np.zeros(K_SIZE)
-        k[: len(packed)] = packed
+        k = packed + (0.0,) * (K_SIZE - len(packed))
         return k, float(self.gain(params, values))
 
 
