@@ -60,6 +60,10 @@ INTERVENTION_TOL = 1e-2
 ON_FAILURE = ("analytic", "raise")
 _FLOATS = frozenset({float, int, np.float64})
 """Argument types of the scalar path (any other type takes the batched path)."""
+_IDENTITY_MAP = (-math.inf, math.inf, 0.0, 0.0, 1.0, INTERVENTION_TOL)
+"""The box, force map and intervention tolerance of :func:`~ncbf_gym.filter.batch.
+action_rule_of` that make it ``certify`` of one force: no box, ``u_nominal = 0 + (u_ref -
+0) 1 = u_ref``."""
 _LABELS = np.array(kernel.LABELS, dtype=object)
 _NAMES = kernel.LABELS  # the same names, as a tuple of str (one state)
 _VALID = entry_point(valid_states, *(np.zeros(1),) * 4)
@@ -273,10 +277,14 @@ class SafetyFilter:
         )
         self._kernels = kernel.kernels(bar.lie, guard.lie, bar.holds)
         self._args = (kb, kg, spec, model_of(p))
-        self._solve_one = entry_point(self._kernels.solve, *self._args, 1.0, 1.0, 1.0, 1.0)
-        self._scalar_solve = _scalar_solver(self._solve_one, self._args)
+        # One state: the rule of one action (batch.action_rule_of) with the identity map
+        # (no box, u = a), whose compiled code the scalar wrapper's rule shares (the
+        # same argument types): one compile per process for both.
+        self._rule_args = (*_IDENTITY_MAP, *self._args)
+        rule = action_rule_of(self._kernels.solve)
+        self._rule_one = entry_point(rule, *self._rule_args, 0.0, 1.0, 1.0, 1.0)
         # Entry points made when first used: the batch loops' by `threads`, rows_solver's
-        # under "rows".
+        # under "rows", action_solver's by box, compiled_solver's under "one".
         self._batch = {}
 
     @classmethod
@@ -307,7 +315,7 @@ class SafetyFilter:
 
     def __getstate__(self) -> dict:
         state = self.__dict__.copy()
-        for compiled in ("_solve_one", "_scalar_solve", "_args", "_kernels", "_batch"):
+        for compiled in ("_rule_one", "_rule_args", "_args", "_kernels", "_batch"):
             del state[compiled]  # rebuilt on unpickling
         return state
 
@@ -339,7 +347,10 @@ class SafetyFilter:
         numbers as :meth:`certify` on those floats, whose ``status`` is ``"optimal"``
         where ``feasible``, else ``"infeasible"`` with the fallback applied.
         """
-        return self._scalar_solve if self.backend is None else None
+        if self.backend is not None:
+            return None
+        solve, args = self.compiled_solver()
+        return _scalar_solver(solve, args)
 
     def compiled_solver(self) -> tuple[Any, tuple] | None:
         """The compiled exact solver of one state and its bound arguments, or ``None`` with
@@ -351,7 +362,11 @@ class SafetyFilter:
         :meth:`scalar_solver` with the binding row as its code (an ``int``, the index of
         its name in :data:`~ncbf_gym.filter.record.ACTIVE_NAMES`).
         """
-        return None if self.backend is not None else (self._solve_one, self._args)
+        if self.backend is not None:
+            return None
+        if "one" not in self._batch:
+            self._batch["one"] = entry_point(self._kernels.solve, *self._args, 1.0, 1.0, 1.0, 1.0)
+        return self._batch["one"], self._args
 
     def action_solver(self, force_map: ForceMap) -> tuple[Any, tuple] | None:
         """The compiled rule of one action of the box of ``force_map``, and its bound
@@ -520,19 +535,16 @@ class SafetyFilter:
     def _certify_one(self, v: float, z: float, v_lead: float, u_ref: float) -> FilterResult:
         """One state with the exact solver; the arguments are Python or numpy floats or
         ints (the compiled entry point takes each as a float64)."""
-        kb, kg, spec, m = self._args
         t0 = time.perf_counter()
-        u, feasible, slack, barrier, guard, code, relaxation = self._solve_one(
-            kb, kg, spec, m, v, z, v_lead, u_ref
-        )
+        out = self._rule_one(*self._rule_args, u_ref, v, z, v_lead)
         solve_time = time.perf_counter() - t0
-        u_ref = float(u_ref)
-        correction = u - u_ref
+        u = out[3]
+        correction, intervened, feasible, slack, barrier, guard, code, relaxation = out[5:]
         return FilterResult(  # positional, in the order of the fields (twice as fast)
             u,
-            u_ref,
+            float(u_ref),
             feasible,
-            abs(correction) > INTERVENTION_TOL,
+            intervened,
             correction,
             slack,
             barrier,
