@@ -21,6 +21,7 @@ from typing import Any, NamedTuple
 import numpy as np
 from numba import njit, prange
 
+from ncbf_gym._compiled import entry_point
 from ncbf_gym.actions import box_rule, clipped_action_rule, force_rule
 from ncbf_gym.core.model import CHUNK, THREADS_FROM
 
@@ -193,8 +194,31 @@ def certify_actions(
     f = np.empty((len(F_ROWS), n))
     b = np.empty((len(B_ROWS), n), dtype=bool)
     out_i = np.empty((len(I_ROWS), n), dtype=np.int64)
-    _, certify_all, certify_threads = _loops(solve)
-    loop = certify_threads if n >= THREADS_FROM else certify_all
-    v, z, v_lead = states
-    invalid = loop(actions, resets, box, force_consts, v, z, v_lead, *args, consts, f, b, out_i)
+    # The arguments in the types of the loop's entry point (the same objects where they
+    # are already: C-contiguous arrays of these dtypes, floats and ints).
+    call = (
+        np.ascontiguousarray(actions, dtype=np.float64),
+        np.ascontiguousarray(resets, dtype=np.bool_),
+        (float(box[0]), float(box[1])),
+        tuple(float(c) for c in force_consts),
+        *(np.ascontiguousarray(x, dtype=np.float64) for x in states),
+        *args,
+        (float(consts[0]), int(consts[1]), int(consts[2])),
+        f,
+        b,
+        out_i,
+    )
+    threads = n >= THREADS_FROM
+    entry = _entries(solve).get(threads)
+    if entry is None:  # the entry point skips the dispatcher's typing of every tuple
+        loop = _loops(solve)[2 if threads else 1]
+        entry = _entries(solve)[threads] = entry_point(loop, *call)
+    invalid = entry(*call)
     return None if invalid else Certified(f, b, out_i)
+
+
+@functools.cache
+def _entries(solve: Any) -> dict[bool, Any]:
+    """The entry points of the loops of ``solve`` (by ``threads``), made when first used;
+    the types of a filter's bound arguments are fixed."""
+    return {}

@@ -36,6 +36,7 @@ from typing import Any, NamedTuple
 import numpy as np
 from numba import njit
 
+from ncbf_gym._compiled import entry_point
 from ncbf_gym.errors import ConfigError, MissingRecordError
 
 __all__ = [
@@ -627,6 +628,7 @@ class VectorTotals:
             self.collision,
             self.min_gap,
         )
+        self._add: Any = None  # the entry point of _add_totals, made on the first add
 
     def restart(self, idx: np.ndarray | slice, gap: np.ndarray | float) -> None:
         """Start new episodes in the environments ``idx`` (a mask, indices or a slice),
@@ -661,17 +663,21 @@ class VectorTotals:
         every = where is True
         mask = _ONE_TRUE if every else np.asarray(where, dtype=bool)
         no_failures = failed is None
-        _add_totals(
+        flags = (intervened, feasible, fallback, relaxed)
+        call = (
             every,
-            mask,
-            *(_per_env(x, n, np.bool_) for x in (intervened, feasible, fallback, relaxed)),
-            _ONE_FALSE if no_failures else np.asarray(failed, dtype=bool),
+            np.ascontiguousarray(mask),
+            *(np.ascontiguousarray(_per_env(x, n, np.bool_)) for x in flags),
+            _ONE_FALSE if no_failures else np.ascontiguousarray(failed, dtype=bool),
             no_failures,
-            _per_env(abs_correction, n, np.float64),
-            _per_env(gap, n, np.float64),
-            self.a0,
+            np.ascontiguousarray(_per_env(abs_correction, n, np.float64)),
+            np.ascontiguousarray(_per_env(gap, n, np.float64)),
+            float(self.a0),
             self._arrays,
-        )
+        )  # C-contiguous arrays of fixed dtypes: the entry point's types
+        if self._add is None:  # the dispatcher would type the tuple of arrays every call
+            self._add = entry_point(_add_totals, *call)
+        self._add(*call)
 
     def as_dict(self) -> dict[str, np.ndarray]:
         """The totals as a dict of :data:`EPISODE_KEYS`, new arrays (an environment that
