@@ -2,12 +2,15 @@
 
 from __future__ import annotations
 
+import pickle
+
 import gymnasium as gym
 import numpy as np
 import pytest
 
 import ncbf_gym  # noqa: F401  (registers the ids)
 from ncbf_gym import ConfigError, InputError
+from ncbf_gym.core.model import THREADS_FROM
 from ncbf_gym.envs.vector import ACCVectorEnv
 from ncbf_gym.registration import ACC_HOCBF_ID, ACC_ID, ACC_NCBF_ID
 from ncbf_gym.wrappers import EPISODE_KEYS, STEP_KEYS, VectorSafetyFilterWrapper
@@ -253,7 +256,6 @@ def test_threaded_batches_equal_one_state_at_a_time_bit_for_bit():
     """From ``THREADS_FROM`` states on, the filter and the dynamics run on numba's threads
     in chunks; every state's numbers are those of the float path of that state alone."""
     from ncbf_gym import ACCParams, SafetyFilter, dynamics
-    from ncbf_gym.core.model import THREADS_FROM
 
     n = THREADS_FROM + 7
     rng = np.random.default_rng(3)
@@ -275,3 +277,25 @@ def test_threaded_batches_equal_one_state_at_a_time_bit_for_bit():
         assert (v1[i], z1[i], d1[i]) == dynamics.step(
             float(v[i]), float(z[i]), float(vl[i]), float(u[i]), params
         )
+
+
+@pytest.mark.parametrize("n", [4, THREADS_FROM])
+def test_filtered_vector_env_pickles_and_goes_on_bit_for_bit(n):
+    """A stepped VectorSafetyFilterWrapper survives pickling (its compiled entry points are
+    made again) and its clone steps as the original does: observations, rewards and every
+    record value, bit for bit."""
+    env = VectorSafetyFilterWrapper(ACCVectorEnv(n, lead="random"))
+    env.reset(seed=3)
+    rng = np.random.default_rng(3)
+    for _ in range(5):
+        env.step(rng.uniform(-1.5, 1.5, (n, 1)))
+    clone = pickle.loads(pickle.dumps(env))
+    for _ in range(5):
+        a = rng.uniform(-1.5, 1.5, (n, 1))
+        x, y = env.step(a), clone.step(a)
+        for k in range(4):
+            assert np.array_equal(x[k], y[k])
+        assert sorted(x[4]) == sorted(y[4])
+        for key in x[4]:
+            if key.startswith("safety/"):
+                assert np.array_equal(x[4][key], y[4][key]), key

@@ -630,6 +630,11 @@ class VectorTotals:
         )
         self._add: Any = None  # the entry point of _add_totals, made on the first add
 
+    def __getstate__(self) -> dict[str, Any]:
+        state = self.__dict__.copy()
+        state["_add"] = None  # a compiled entry point does not pickle: made again
+        return state
+
     def restart(self, idx: np.ndarray | slice, gap: np.ndarray | float) -> None:
         """Start new episodes in the environments ``idx`` (a mask, indices or a slice),
         whose first states have the gaps ``gap`` [m]."""
