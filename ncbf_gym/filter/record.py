@@ -681,7 +681,9 @@ class VectorTotals:
             self._arrays,
         )  # C-contiguous arrays of fixed dtypes: the entry point's types
         if self._add is None:  # the dispatcher would type the tuple of arrays every call
-            self._add = entry_point(_add_totals, *call)
+            flag, real = np.zeros(1, dtype=np.bool_), np.zeros(1)  # the types of `call`
+            example = (True, flag, flag, flag, flag, flag, flag, True, real, real, 0.0)
+            self._add = entry_point(_add_totals, *example, self._arrays)
         self._add(*call)
 
     def as_dict(self) -> dict[str, np.ndarray]:

@@ -193,6 +193,10 @@ def _init_worker() -> None:
 _QUIET = (signal.SIGINT, signal.SIGTERM)
 
 
+_CHUNK = 4
+"""Tasks per submission to a local worker."""
+
+
 def _quiet_worker() -> None:
     """A local worker ignores SIGINT and SIGTERM: Ctrl-C reaches the whole process group,
     and the parent, which handles it, stops its workers (:func:`_stop_workers`); so no
@@ -214,13 +218,29 @@ def _signals_blocked():
         signal.pthread_sigmask(signal.SIG_SETMASK, old)
 
 
+def _run_tasks(tasks: list) -> list[CellResult]:
+    """:func:`_run_task` of each of ``tasks`` (one chunk of a local worker's work)."""
+    return [_run_task(task) for task in tasks]
+
+
 def _stop_workers(pool: ProcessPoolExecutor) -> None:
-    """Kill the worker processes of ``pool`` and drop its pending tasks."""
+    """Kill the worker processes of ``pool``, reap them, and shut the pool down.
+
+    The pool is shut down once its manager thread has seen the killed workers and marked
+    the pool broken (it sets the pending tasks' futures to failed, and closes the reading
+    end of the task pipe first). A shutdown that raced it could wait forever on the
+    feeder thread, blocked writing a task into the pipe of a killed worker: a CI run's
+    interrupted benchmark hung there for 30 s, printing nothing."""
     processes = list((getattr(pool, "_processes", None) or {}).values())
     for p in processes:
         if p.is_alive():
             p.kill()
-    pool.shutdown(wait=True, cancel_futures=True)
+    for p in processes:
+        p.join(timeout=5.0)
+    deadline = time.monotonic() + 5.0
+    while processes and not getattr(pool, "_broken", True) and time.monotonic() < deadline:
+        time.sleep(0.01)
+    pool.shutdown(wait=True)
 
 
 @dataclasses.dataclass
@@ -312,12 +332,16 @@ def run_grid(
         else:
             ctx = multiprocessing.get_context("spawn")
             pool = ProcessPoolExecutor(config.workers, mp_context=ctx, initializer=_quiet_worker)
+            chunks = [tasks[i : i + _CHUNK] for i in range(0, len(tasks), _CHUNK)]
             try:
                 with _signals_blocked():  # the workers start with it
-                    results = pool.map(_run_task, tasks, chunksize=4)
-                for res in results:
-                    out.append(res)
-                    bar.update(1)
+                    futures = [pool.submit(_run_tasks, chunk) for chunk in chunks]
+                # Not pool.map: its iterator cancels the pending futures when interrupted,
+                # and the pool's manager then fails on them (InvalidStateError).
+                for future in futures:
+                    for res in future.result():
+                        out.append(res)
+                        bar.update(1)
             except BaseException:  # Ctrl-C, SIGTERM, a failed task: stop the workers now
                 _stop_workers(pool)
                 raise
