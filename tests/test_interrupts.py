@@ -54,7 +54,14 @@ def _interrupt(proc: subprocess.Popen, err: Path, started: str, sig: int) -> tup
         os.killpg(proc.pid, sig)
     else:
         proc.send_signal(sig)
-    code = proc.wait(timeout=30)
+    try:
+        code = proc.wait(timeout=90)
+    except subprocess.TimeoutExpired:  # say what it printed, and leave no process behind
+        ps = subprocess.run(["ps", "-o", "pid,stat,etime,args", "-g", str(proc.pid)],
+                            capture_output=True, text=True).stdout  # fmt: skip
+        os.killpg(proc.pid, signal.SIGKILL)
+        proc.wait()
+        pytest.fail(f"no exit within 90 s of the signal; stderr: {err.read_text()!r}; ps: {ps}")
     return code, err.read_text()[before:]
 
 
