@@ -229,8 +229,7 @@ def _stop_workers(pool: ProcessPoolExecutor) -> None:
     The pool is shut down once its manager thread has seen the killed workers and marked
     the pool broken (it sets the pending tasks' futures to failed, and closes the reading
     end of the task pipe first). A shutdown that raced it could wait forever on the
-    feeder thread, blocked writing a task into the pipe of a killed worker: a CI run's
-    interrupted benchmark hung there for 30 s, printing nothing."""
+    feeder thread, blocked writing a task into the pipe of a killed worker."""
     processes = list((getattr(pool, "_processes", None) or {}).values())
     for p in processes:
         if p.is_alive():
