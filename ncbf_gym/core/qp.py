@@ -42,6 +42,8 @@ __all__ = [
     "GUARD",
     "CLF",
     "Spec",
+    "SPEC_SIZE",
+    "spec_of",
     "ROW_FIELDS",
     "rows",
     "interval",
@@ -96,6 +98,18 @@ class Spec(NamedTuple):
     use_clf: bool
     use_speed: bool = True
     soft_barrier: bool = False
+
+
+SPEC_SIZE = len(Spec._fields)
+"""The number of fields of :class:`Spec`."""
+
+
+@njit(cache=True, inline="always")
+def spec_of(values):
+    """The :class:`Spec` of ``tuple(float(x) for x in spec)`` (its gains, then its flags as
+    0.0 or 1.0), in compiled code."""
+    g_b, g_g, barrier, guard, use_clf, speed, soft = values
+    return Spec(g_b, g_g, barrier != 0.0, guard != 0.0, use_clf != 0.0, speed != 0.0, soft != 0.0)
 
 
 ROW_FIELDS = (

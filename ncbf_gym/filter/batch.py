@@ -20,12 +20,24 @@ from typing import Any, NamedTuple
 
 import numpy as np
 from numba import njit, prange
+from numba.np.unsafe.ndarray import to_fixed_tuple
 
 from ncbf_gym._compiled import entry_point
 from ncbf_gym.actions import box_rule, clipped_action_rule, force_rule
-from ncbf_gym.core.model import CHUNK, THREADS_FROM
+from ncbf_gym.core.barriers.base import K_SIZE
+from ncbf_gym.core.model import CHUNK, THREADS_FROM, Model
+from ncbf_gym.core.qp import SPEC_SIZE, Spec, spec_of
 
-__all__ = ["F_ROWS", "B_ROWS", "I_ROWS", "Certified", "action_rule_of", "certify_actions"]
+__all__ = [
+    "F_ROWS",
+    "B_ROWS",
+    "I_ROWS",
+    "RULE_SIZE",
+    "Certified",
+    "action_rule_of",
+    "pack_rule",
+    "certify_actions",
+]
 
 F_ROWS = (
     "action_raw",
@@ -44,6 +56,46 @@ B_ROWS = ("clipped", "intervened", "feasible", "fallback", "relaxed")
 """The rows of :attr:`Certified.b` (bool)."""
 I_ROWS = ("active", "status")
 """The rows of :attr:`Certified.i` (int64 codes)."""
+
+
+# The layout of pack_rule's array: the box and force map, the tolerance, kb, kg, the Spec
+# and the Model, one after the other.
+_KB = 6
+_KG = _KB + K_SIZE
+_SPEC = _KG + K_SIZE
+_MODEL = _SPEC + SPEC_SIZE
+_MODEL_SIZE = len(Model._fields)
+RULE_SIZE = _MODEL + _MODEL_SIZE
+"""The length of :func:`pack_rule`'s array."""
+
+
+def pack_rule(
+    low: float,
+    high: float,
+    u_mid: float,
+    a_mid: float,
+    gain: float,
+    tol: float,
+    kb: tuple,
+    kg: tuple,
+    spec: Spec,
+    m: Model,
+) -> np.ndarray:
+    """The bound arguments of :func:`action_rule_of`'s rule as one read-only float64 array
+    of :data:`RULE_SIZE` (flags as 0.0 or 1.0).
+
+    One array is one object to pass: the 40 Python floats of the separate arguments cost
+    the call a cache miss each where the caller's data is cold (a step of SB3's rollout,
+    between two passes of the policy).
+    """
+    packed = np.array(
+        [low, high, u_mid, a_mid, gain, tol, *kb, *kg, *(float(x) for x in spec), *m],
+        dtype=np.float64,
+    )
+    if packed.size != RULE_SIZE:
+        raise ValueError(f"pack_rule got {packed.size} values; the rule takes {RULE_SIZE}")
+    packed.flags.writeable = False
+    return packed
 
 
 class Certified(NamedTuple):
@@ -84,6 +136,15 @@ def _loops(solve: Any) -> tuple[Any, Any, Any]:
             clipped, a_box, u_nom, u, a_safe, correction, intervened,
             feasible, slack, h_b, h_g, code, relaxation,
         )  # fmt: skip
+
+    @njit
+    def certify_packed(p, a, v, z, v_lead):
+        # certify_one with its bound arguments unpacked from pack_rule's array.
+        kb = to_fixed_tuple(p[_KB:_KG], K_SIZE)
+        kg = to_fixed_tuple(p[_KG:_SPEC], K_SIZE)
+        spec = spec_of(to_fixed_tuple(p[_SPEC:_MODEL], SPEC_SIZE))
+        m = Model(*to_fixed_tuple(p[_MODEL:RULE_SIZE], _MODEL_SIZE))
+        return certify_one(p[0], p[1], p[2], p[3], p[4], p[5], kb, kg, spec, m, a, v, z, v_lead)
 
     @njit
     def certify_range(
@@ -145,18 +206,18 @@ def _loops(solve: Any) -> tuple[Any, Any, Any]:
             )
         return invalid
 
-    return certify_one, certify_all, certify_threads
+    return certify_packed, certify_all, certify_threads
 
 
 def action_rule_of(solve: Any) -> Any:
     """The compiled rule of one action around ``solve`` (the body of :func:`certify_actions`
     for one environment).
 
-    ``rule(low, high, u_mid, a_mid, gain, tol, kb, kg, spec, m, a, v, z, v_lead)`` takes the
-    action box [-], ``ForceMap.consts``, the intervention tolerance [N], the bound
-    arguments of ``solve``, a finite action and a valid state (``v, v_lead >= 0``, all
-    finite; unchecked), and returns ``(clipped, a_box, u_nominal, u_safe, action_safe,
-    correction, intervened, feasible, slack, barrier, guard, active code, relaxation)``.
+    ``rule(packed, a, v, z, v_lead)`` takes :func:`pack_rule` of the action box [-],
+    ``ForceMap.consts``, the intervention tolerance [N] and the bound arguments of
+    ``solve``, a finite action and a valid state (``v, v_lead >= 0``, all finite;
+    unchecked), and returns ``(clipped, a_box, u_nominal, u_safe, action_safe, correction,
+    intervened, feasible, slack, barrier, guard, active code, relaxation)``.
     """
     return _loops(solve)[0]
 

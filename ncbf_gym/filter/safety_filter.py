@@ -49,7 +49,7 @@ from ncbf_gym.filter.backends import (
     make_backend,
     timed_solve,
 )
-from ncbf_gym.filter.batch import Certified, action_rule_of, certify_actions
+from ncbf_gym.filter.batch import Certified, action_rule_of, certify_actions, pack_rule
 from ncbf_gym.filter.presets import UNSET, preset_arguments
 from ncbf_gym.params import ACCParams
 
@@ -280,7 +280,7 @@ class SafetyFilter:
         # One state: the rule of one action (batch.action_rule_of) with the identity map
         # (no box, u = a), whose compiled code the scalar wrapper's rule shares (the
         # same argument types): one compile per process for both.
-        self._rule_args = (*_IDENTITY_MAP, *self._args)
+        self._rule_args = (pack_rule(*_IDENTITY_MAP, *self._args),)
         rule = action_rule_of(self._kernels.solve)
         self._rule_one = entry_point(rule, *self._rule_args, 0.0, 1.0, 1.0, 1.0)
         # Entry points made when first used: the batch loops' by `threads`, rows_solver's
@@ -386,8 +386,8 @@ class SafetyFilter:
             return None
         key = ("action", force_map.low, force_map.high, force_map.consts)
         if key not in self._batch:
-            args = (force_map.low, force_map.high, *force_map.consts, INTERVENTION_TOL)
-            args = (*(float(x) for x in args), *self._args)
+            box = (force_map.low, force_map.high, *force_map.consts, INTERVENTION_TOL)
+            args = (pack_rule(*box, *self._args),)
             rule = action_rule_of(self._kernels.solve)
             self._batch[key] = (entry_point(rule, *args, 0.0, 1.0, 1.0, 1.0), args)
         return self._batch[key]
