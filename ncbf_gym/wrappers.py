@@ -69,6 +69,8 @@ __all__ = [
     "EPISODE_KEYS",
 ]
 
+_MASKS = {key: "_" + key for key in record.KEYS}
+"""The name of each record key's mask in Gymnasium's vector ``info`` (made once)."""
 _FILTER_OPTIONS = (
     "hocbf_gains",
     "headway_time",
@@ -339,9 +341,9 @@ class SafetyFilterWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
             info = StepInfo(info)
         # Clipped here, or (an env's own flag) by the env itself.
         info["action_clipped"] = clipped or bool(info.get("action_clipped", False))
-        totals = self._totals
         relaxed = relaxation > 0.0
         gap = float(inner.acc_state[1])
+        totals = self._totals
         totals.add(intervened, feasible, fallback, relaxed, failed, abs(correction), gap)
         record.write_step(
             info,
@@ -429,6 +431,8 @@ class FilteredEnv(gym.Env):
                 f"FilteredEnv needs a SafetyFilterWrapper; got {type(filtered).__name__}"
             )
         self.filtered = filtered
+        # The wrapper's own step, one call less per step than a method that forwards to it.
+        self.step = filtered.step
         self.metadata = dict(filtered.metadata)
         self.render_mode = filtered.render_mode
         self.action_space = filtered.action_space
@@ -464,6 +468,7 @@ class FilteredEnv(gym.Env):
         return out
 
     def step(self, action: Any) -> tuple[Any, float, bool, bool, dict[str, Any]]:
+        """The wrapper's step (the instance's ``step`` is that bound method itself)."""
         return self.filtered.step(action)
 
     def render(self) -> Any:
@@ -730,14 +735,14 @@ class VectorSafetyFilterWrapper(gym.vector.VectorWrapper):
             going_on = stepped & ~ended
             some = going_on.any()  # a key is present when some environment has it
             for key, value in step.items():
-                final[key], final["_" + key] = value, ended
+                final[key], final[_MASKS[key]] = value, ended
                 if some:
-                    info[key], info["_" + key] = value, going_on
+                    info[key], info[_MASKS[key]] = value, going_on
             totals.restart(ended, inner.acc_states[1][ended])
             return obs, reward, terminated, truncated, info
         for key, value in step.items():
             info[key] = value
-            info["_" + key] = stepped
+            info[_MASKS[key]] = stepped
         return obs, reward, terminated, truncated, info
 
 

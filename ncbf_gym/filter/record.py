@@ -28,6 +28,7 @@ writes the names. The type of a field is that of the scalar wrapper's value (``i
 
 from __future__ import annotations
 
+import functools
 import json
 import math
 from collections.abc import Mapping
@@ -406,7 +407,8 @@ def write_step(
 
     The arguments are the fields' values (scalars, or arrays for a vector env), in the
     units of :data:`STEP_FIELDS`; ``active`` and ``status`` may be names (strings, or
-    arrays of them), which are stored as their codes. One store per key.
+    arrays of them), which are stored as their codes. One store per key (cheaper than
+    one ``dict.update``).
     """
     if type(active) is not np.int64:  # the scalar wrappers pass codes: no conversion
         if not isinstance(active, np.integer | int) and not _is_codes(active):
@@ -436,6 +438,123 @@ def _is_codes(value: Any) -> bool:
     return isinstance(value, np.ndarray) and value.dtype.kind in "iu"
 
 
+# The rows of the totals array (:func:`_new_totals`): counts, the sum and the max of
+# abs(correction) [N], the collision flag (0.0 or 1.0) and the min gap [m].
+(
+    _STEPS,
+    _INTERVENTIONS,
+    _INFEASIBLE,
+    _FALLBACKS,
+    _RELAXED,
+    _FAILURES,
+    _SUM_ABS,
+    _MAX_ABS,
+    _VIOLATIONS,
+    _COLLISION,
+    _MIN_GAP,
+) = range(11)
+_COUNT_ROWS = [_STEPS, _INTERVENTIONS, _INFEASIBLE, _FALLBACKS, _RELAXED, _FAILURES, _VIOLATIONS]
+
+
+def _new_totals(n: int) -> np.ndarray:
+    """The totals of ``n`` environments before their first reset: a float64 array
+    ``(11, n)`` of zeros with min gaps ``inf`` (counts in float64 are exact below 2^53)."""
+    totals = np.zeros((11, n))
+    totals[_MIN_GAP] = math.inf
+    return totals
+
+
+@njit(cache=True, inline="always")
+def _count(t, i, intervened, feasible, fallback, relaxed, failed, abs_corr, gap, a0):
+    """Count one step of environment ``i`` into the totals array ``t``; ``gap`` is the gap
+    after the step [m], ``a0`` the standstill distance [m]."""
+    t[_STEPS, i] += 1.0
+    t[_INTERVENTIONS, i] += intervened
+    t[_INFEASIBLE, i] += not feasible
+    t[_FALLBACKS, i] += fallback
+    t[_RELAXED, i] += relaxed
+    t[_FAILURES, i] += failed
+    t[_SUM_ABS, i] += abs_corr
+    if abs_corr > t[_MAX_ABS, i]:
+        t[_MAX_ABS, i] = abs_corr
+    if gap < a0:
+        t[_VIOLATIONS, i] += 1.0
+    if gap <= 0.0:
+        t[_COLLISION, i] = 1.0
+    if gap < t[_MIN_GAP, i]:
+        t[_MIN_GAP, i] = gap
+
+
+@njit(cache=True, inline="always")
+def _per_step(total, steps):
+    """``total / steps``, 0.0 before the first step (the rate and the mean correction)."""
+    return total / max(steps, 1.0)
+
+
+@njit(cache=True)
+def _episode_values(t, i):
+    """The :data:`EPISODE_FIELDS` of environment ``i``, in order (Python ``int``, ``float``
+    and ``bool`` once returned)."""
+    n = t[_STEPS, i]
+    return (
+        int(n),
+        int(t[_INTERVENTIONS, i]),
+        _per_step(t[_INTERVENTIONS, i], n),
+        int(t[_INFEASIBLE, i]),
+        int(t[_FALLBACKS, i]),
+        int(t[_RELAXED, i]),
+        int(t[_FAILURES, i]),
+        _per_step(t[_SUM_ABS, i], n),
+        t[_MAX_ABS, i],
+        int(t[_VIOLATIONS, i]),
+        t[_COLLISION, i] != 0.0,
+        t[_MIN_GAP, i],
+    )
+
+
+@njit(cache=True)
+def _add_one(t, intervened, feasible, fallback, relaxed, failed, abs_corr, gap, a0):
+    """One step into the totals of one environment (``t`` of shape ``(11, 1)``); its
+    :data:`EPISODE_FIELDS` after the step."""
+    _count(t, 0, intervened, feasible, fallback, relaxed, failed, abs_corr, gap, a0)
+    return _episode_values(t, 0)
+
+
+@njit(cache=True)
+def _add_many(every, where, intervened, feasible, fallback, relaxed, failed, abs_corr, gap, a0, t):
+    """One step into the totals of the environments of ``where`` (all when ``every``);
+    ``failed`` has one value (False: no numeric backend) or one per environment."""
+    one_failed = failed.size == 1
+    for i in range(t.shape[1]):
+        if every or where[i]:
+            fail = failed[0] if one_failed else failed[i]
+            _count(
+                t, i, intervened[i], feasible[i], fallback[i], relaxed[i], fail, abs_corr[i],
+                gap[i], a0,
+            )  # fmt: skip
+
+
+@njit(cache=True)
+def _per_step_many(t, out_rate, out_mean):
+    """The intervention rates and mean corrections of every environment (:func:`_per_step`)."""
+    for i in range(t.shape[1]):
+        out_rate[i] = _per_step(t[_INTERVENTIONS, i], t[_STEPS, i])
+        out_mean[i] = _per_step(t[_SUM_ABS, i], t[_STEPS, i])
+
+
+@functools.cache
+def _entry(kernel: str) -> Any:
+    """The entry point of the totals kernel ``kernel``, made when first used: the types of
+    its arguments are fixed (the array of :func:`_new_totals`, Python bools and floats;
+    for ``many`` the C-contiguous arrays :meth:`VectorTotals.add` makes)."""
+    t, flag, real = _new_totals(1), np.zeros(1, dtype=np.bool_), np.zeros(1)
+    if kernel == "one":
+        return entry_point(_add_one, t, True, True, True, True, True, 0.0, 0.0, 0.0)
+    if kernel == "many":
+        return entry_point(_add_many, True, flag, flag, flag, flag, flag, flag, real, real, 0.0, t)
+    return entry_point(_per_step_many, t, real, real)
+
+
 class EpisodeTotals:
     """The running episode totals of one environment (:data:`EPISODE_FIELDS`).
 
@@ -444,38 +563,19 @@ class EpisodeTotals:
         gap: Gap at the start of the episode [m] (``inf`` before the first reset).
     """
 
-    __slots__ = (
-        "a0",
-        "collision",
-        "fallbacks",
-        "infeasible",
-        "interventions",
-        "max_abs",
-        "min_gap",
-        "relaxed",
-        "solver_failures",
-        "steps",
-        "sum_abs",
-        "violations",
-    )
+    __slots__ = ("_add", "_totals", "_values", "a0")
 
     def __init__(self, a0: float, gap: float = math.inf) -> None:
-        self.a0 = a0
+        self.a0 = float(a0)
+        self._add = _entry("one")
+        self._totals = _new_totals(1)
         self.restart(gap)
 
     def restart(self, gap: float) -> None:
         """Start a new episode whose first state has gap ``gap`` [m]."""
-        self.steps = 0
-        self.interventions = 0
-        self.infeasible = 0
-        self.fallbacks = 0
-        self.relaxed = 0
-        self.solver_failures = 0
-        self.sum_abs = 0.0  # [N]
-        self.max_abs = 0.0  # [N]
-        self.violations = 0
-        self.collision = False
-        self.min_gap = gap  # [m]
+        self._totals[:] = 0.0
+        self._totals[_MIN_GAP] = gap
+        self._values = _episode_values(self._totals, 0)
 
     def add(
         self,
@@ -486,8 +586,8 @@ class EpisodeTotals:
         failed: bool,
         abs_correction: float,
         gap: float,
-    ) -> None:
-        """Count one step.
+    ) -> tuple:
+        """Count one step (the rule of :class:`VectorTotals`, for one environment).
 
         Args:
             intervened: The filter intervened.
@@ -497,84 +597,48 @@ class EpisodeTotals:
             failed: The numeric backend failed.
             abs_correction: ``abs(u_safe - u_nominal)`` [N].
             gap: The gap ``z`` after the step [m].
+
+        The flags are Python ``bool`` and the numbers Python ``float`` (the types of the
+        compiled entry point).
+
+        Returns:
+            The totals after the step, in the order of :data:`EPISODE_FIELDS`.
         """
-        self.steps += 1
-        self.interventions += intervened
-        self.infeasible += not feasible
-        self.fallbacks += fallback
-        self.relaxed += relaxed
-        self.solver_failures += failed
-        self.sum_abs += abs_correction
-        if abs_correction > self.max_abs:
-            self.max_abs = abs_correction
-        if gap < self.a0:
-            self.violations += 1
-        if gap <= 0.0:
-            self.collision = True
-        if gap < self.min_gap:
-            self.min_gap = gap
+        self._values = values = self._add(
+            self._totals, intervened, feasible, fallback, relaxed, failed, abs_correction, gap,
+            self.a0,
+        )  # fmt: skip
+        return values
 
     def write(self, info: dict[str, Any]) -> None:
-        """Store the totals (:data:`EPISODE_FIELDS`, in order) into ``info``."""
-        n = self.steps
-        info[EPISODE_STEPS] = n
-        info[EPISODE_INTERVENTIONS] = self.interventions
-        info[EPISODE_INTERVENTION_RATE] = self.interventions / n if n else 0.0
-        info[EPISODE_INFEASIBLE] = self.infeasible
-        info[EPISODE_FALLBACKS] = self.fallbacks
-        info[EPISODE_RELAXED] = self.relaxed
-        info[EPISODE_SOLVER_FAILURES] = self.solver_failures
-        info[EPISODE_MEAN_CORRECTION] = self.sum_abs / n if n else 0.0
-        info[EPISODE_MAX_CORRECTION] = self.max_abs
-        info[EPISODE_VIOLATIONS] = self.violations
-        info[EPISODE_COLLISION] = self.collision
-        info[EPISODE_MIN_GAP] = self.min_gap
+        """Store the totals (:data:`EPISODE_FIELDS`, in order) into ``info`` (one store per
+        key: cheaper than one ``dict.update``)."""
+        (
+            info[EPISODE_STEPS],
+            info[EPISODE_INTERVENTIONS],
+            info[EPISODE_INTERVENTION_RATE],
+            info[EPISODE_INFEASIBLE],
+            info[EPISODE_FALLBACKS],
+            info[EPISODE_RELAXED],
+            info[EPISODE_SOLVER_FAILURES],
+            info[EPISODE_MEAN_CORRECTION],
+            info[EPISODE_MAX_CORRECTION],
+            info[EPISODE_VIOLATIONS],
+            info[EPISODE_COLLISION],
+            info[EPISODE_MIN_GAP],
+        ) = self._values
 
     def as_dict(self) -> dict[str, float | int | bool]:
         """The totals as a dict of :data:`EPISODE_KEYS`."""
-        out: dict[str, Any] = {}
-        self.write(out)
-        return out
+        return dict(zip(EPISODE_KEYS, self._values, strict=True))
 
+    def __getstate__(self) -> tuple:
+        return (self.a0, self._totals)
 
-@njit(cache=True)
-def _add_totals(
-    every,
-    where,
-    intervened,
-    feasible,
-    fallback,
-    relaxed,
-    failed,
-    no_failures,
-    abs_corr,
-    gap,
-    a0,
-    totals,
-):
-    """One step into the totals arrays (:class:`VectorTotals`) of the environments of
-    ``where`` (all when ``every``), the rules of :meth:`EpisodeTotals.add`."""
-    steps, interventions, infeasible, fallbacks, relaxed_t, failures = totals[:6]
-    sum_abs, max_abs, violations, collision, min_gap = totals[6:]
-    for i in range(steps.size):
-        if not every and not where[i]:
-            continue
-        steps[i] += 1
-        interventions[i] += intervened[i]
-        infeasible[i] += not feasible[i]
-        fallbacks[i] += fallback[i]
-        relaxed_t[i] += relaxed[i]
-        if not no_failures:
-            failures[i] += failed[i]
-        sum_abs[i] += abs_corr[i]
-        if abs_corr[i] > max_abs[i]:
-            max_abs[i] = abs_corr[i]
-        if gap[i] < a0:
-            violations[i] += 1
-        if gap[i] <= 0.0:
-            collision[i] = True
-        if gap[i] < min_gap[i]:
-            min_gap[i] = gap[i]
+    def __setstate__(self, state: tuple) -> None:
+        self.a0, self._totals = state
+        self._add = _entry("one")  # an entry point does not pickle
+        self._values = _episode_values(self._totals, 0)
 
 
 _ONE_TRUE = np.ones(1, dtype=bool)
@@ -594,8 +658,9 @@ def _per_env(x: Any, n: int, dtype: Any) -> np.ndarray:
 class VectorTotals:
     """The running episode totals of ``n`` environments, as arrays of shape ``(n,)``.
 
-    The same numbers as an :class:`EpisodeTotals` per environment: counts as ``int64``,
-    sums of ``abs(correction)`` [N] as ``float64``.
+    The same numbers as an :class:`EpisodeTotals` per environment (the same compiled
+    rule): :meth:`as_dict` gives counts as ``int64``, corrections [N] and gaps [m] as
+    ``float64``, the collision flags as ``bool``.
 
     Args:
         n: Number of environments.
@@ -604,44 +669,13 @@ class VectorTotals:
 
     def __init__(self, n: int, a0: float) -> None:
         self.a0 = a0
-        self.steps = np.zeros(n, dtype=np.int64)
-        self.interventions = np.zeros(n, dtype=np.int64)
-        self.infeasible = np.zeros(n, dtype=np.int64)
-        self.fallbacks = np.zeros(n, dtype=np.int64)
-        self.relaxed = np.zeros(n, dtype=np.int64)
-        self.solver_failures = np.zeros(n, dtype=np.int64)
-        self.sum_abs = np.zeros(n)  # [N]
-        self.max_abs = np.zeros(n)  # [N]
-        self.violations = np.zeros(n, dtype=np.int64)
-        self.collision = np.zeros(n, dtype=bool)
-        self.min_gap = np.full(n, math.inf)  # [m]
-        self._arrays = (
-            self.steps,
-            self.interventions,
-            self.infeasible,
-            self.fallbacks,
-            self.relaxed,
-            self.solver_failures,
-            self.sum_abs,
-            self.max_abs,
-            self.violations,
-            self.collision,
-            self.min_gap,
-        )
-        self._add: Any = None  # the entry point of _add_totals, made on the first add
-
-    def __getstate__(self) -> dict[str, Any]:
-        state = self.__dict__.copy()
-        state["_add"] = None  # a compiled entry point does not pickle: made again
-        return state
+        self._totals = _new_totals(n)
 
     def restart(self, idx: np.ndarray | slice, gap: np.ndarray | float) -> None:
         """Start new episodes in the environments ``idx`` (a mask, indices or a slice),
         whose first states have the gaps ``gap`` [m]."""
-        for counts in self._arrays[:9]:  # the counts and sums, steps to violations
-            counts[idx] = 0
-        self.collision[idx] = False
-        self.min_gap[idx] = gap
+        self._totals[:, idx] = 0.0
+        self._totals[_MIN_GAP, idx] = gap
 
     def add(
         self,
@@ -664,47 +698,42 @@ class VectorTotals:
             gap: The gaps ``z`` after the step [m].
             where: Boolean mask of the environments that stepped, or ``True`` for all.
         """
-        n = self.steps.size
+        t = self._totals
+        n = t.shape[1]
         every = where is True
-        mask = _ONE_TRUE if every else np.asarray(where, dtype=bool)
-        no_failures = failed is None
         flags = (intervened, feasible, fallback, relaxed)
-        call = (
+        _entry("many")(
             every,
-            np.ascontiguousarray(mask),
+            _ONE_TRUE if every else np.ascontiguousarray(where, dtype=bool),
             *(np.ascontiguousarray(_per_env(x, n, np.bool_)) for x in flags),
-            _ONE_FALSE if no_failures else np.ascontiguousarray(failed, dtype=bool),
-            no_failures,
+            _ONE_FALSE if failed is None else np.ascontiguousarray(failed, dtype=bool),
             np.ascontiguousarray(_per_env(abs_correction, n, np.float64)),
             np.ascontiguousarray(_per_env(gap, n, np.float64)),
             float(self.a0),
-            self._arrays,
+            t,
         )  # C-contiguous arrays of fixed dtypes: the entry point's types
-        if self._add is None:  # the dispatcher would type the tuple of arrays every call
-            flag, real = np.zeros(1, dtype=np.bool_), np.zeros(1)  # the types of `call`
-            example = (True, flag, flag, flag, flag, flag, flag, True, real, real, 0.0)
-            self._add = entry_point(_add_totals, *example, self._arrays)
-        self._add(*call)
 
     def as_dict(self) -> dict[str, np.ndarray]:
         """The totals as a dict of :data:`EPISODE_KEYS`, new arrays (an environment that
         has not stepped yet has rate and mean correction 0.0)."""
-        steps = np.maximum(self.steps, 1)  # 0 / 1 = 0.0 where none has been taken yet
-        rate = self.interventions / steps
-        mean = self.sum_abs / steps
+        t = self._totals
+        rate, mean = np.empty(t.shape[1]), np.empty(t.shape[1])
+        _entry("rates")(t, rate, mean)
+        counts = t[_COUNT_ROWS].astype(np.int64)  # one new array; each key gets a row of it
+        floats = t[[_MAX_ABS, _MIN_GAP]]
         return {
-            EPISODE_STEPS: self.steps.copy(),
-            EPISODE_INTERVENTIONS: self.interventions.copy(),
+            EPISODE_STEPS: counts[0],
+            EPISODE_INTERVENTIONS: counts[1],
             EPISODE_INTERVENTION_RATE: rate,
-            EPISODE_INFEASIBLE: self.infeasible.copy(),
-            EPISODE_FALLBACKS: self.fallbacks.copy(),
-            EPISODE_RELAXED: self.relaxed.copy(),
-            EPISODE_SOLVER_FAILURES: self.solver_failures.copy(),
+            EPISODE_INFEASIBLE: counts[2],
+            EPISODE_FALLBACKS: counts[3],
+            EPISODE_RELAXED: counts[4],
+            EPISODE_SOLVER_FAILURES: counts[5],
             EPISODE_MEAN_CORRECTION: mean,
-            EPISODE_MAX_CORRECTION: self.max_abs.copy(),
-            EPISODE_VIOLATIONS: self.violations.copy(),
-            EPISODE_COLLISION: self.collision.copy(),
-            EPISODE_MIN_GAP: self.min_gap.copy(),
+            EPISODE_MAX_CORRECTION: floats[0],
+            EPISODE_VIOLATIONS: counts[6],
+            EPISODE_COLLISION: t[_COLLISION] != 0.0,
+            EPISODE_MIN_GAP: floats[1],
         }
 
 
