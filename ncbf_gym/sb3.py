@@ -23,7 +23,8 @@ as Python scalars, plus ``TimeLimit.truncated`` and, at an episode's end,
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+import functools
+from collections.abc import Callable, Sequence
 from typing import Any
 
 import gymnasium as gym
@@ -33,6 +34,43 @@ from stable_baselines3.common.vec_env import VecEnv
 from ncbf_gym.errors import ConfigError
 
 __all__ = ["SB3VecEnv"]
+
+
+@functools.cache
+def _mask_of(key: str) -> str:
+    """The name of ``key``'s mask in Gymnasium's vector ``info`` (one string per key)."""
+    return "_" + key
+
+
+@functools.lru_cache(maxsize=64)
+def _row_dicts(keys: tuple[str, ...]) -> Callable[[list[list[Any]]], list[dict[str, Any]]]:
+    """``rows(columns)``: one dict ``{keys[j]: columns[j][i]}`` per row ``i``.
+
+    The function is generated (the way ``dataclasses`` generates ``__init__``) with the
+    keys as constants: each row's dict is a copy of a dict of those keys (one allocation
+    at its final size) whose values are then stored key by key. On the 35 keys of a
+    filtered env's record that is about three times fewer instructions than
+    ``dict(zip(keys, row))``, which makes a pair tuple per key and grows the dict as it
+    goes (a dict display is built in chunks of 16 keys, merged: no faster).
+    """
+    if not all(type(key) is str for key in keys):  # no literal in a generated function
+        return lambda columns: [
+            dict(zip(keys, row, strict=True)) for row in zip(*columns, strict=True)
+        ]
+    names = [f"v{j}" for j in range(len(keys))]
+    stores = "".join(f"        d[{k!r}] = {n}\n" for k, n in zip(keys, names, strict=True))
+    source = (
+        "def rows(columns):\n"
+        "    out = []\n"
+        f"    for {', '.join(names)}, in zip(*columns, strict=True):\n"
+        "        d = template.copy()\n"
+        f"{stores}"
+        "        out.append(d)\n"
+        "    return out\n"
+    )
+    namespace: dict[str, Any] = {"template": dict.fromkeys(keys)}
+    exec(compile(source, f"<SB3VecEnv rows of {len(keys)} keys>", "exec"), namespace)
+    return namespace["rows"]
 
 
 class SB3VecEnv(VecEnv):
@@ -85,7 +123,7 @@ class SB3VecEnv(VecEnv):
         masked: list[str] = []  # keys some environments have
         full: dict[int, bool] = {}  # mask.all() by mask object: keys often share a mask
         for key in [k for k in info if k[0] != "_"]:
-            mask = info.get("_" + key)
+            mask = info.get(_mask_of(key))
             if mask is None:
                 everywhere.append(key)
                 continue
@@ -96,9 +134,9 @@ class SB3VecEnv(VecEnv):
         columns = [info[key].tolist() for key in everywhere]
         everywhere.append("TimeLimit.truncated")
         columns.append((truncated & ~terminated).tolist())
-        infos = [dict(zip(everywhere, row, strict=True)) for row in zip(*columns, strict=True)]
+        infos = _row_dicts(tuple(everywhere))(columns)
         for key in masked:
-            listed, present = info[key].tolist(), info["_" + key].tolist()
+            listed, present = info[key].tolist(), info[_mask_of(key)].tolist()
             for i in range(n):
                 if present[i]:
                     infos[i][key] = listed[i]

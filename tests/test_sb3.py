@@ -11,7 +11,7 @@ from stable_baselines3.common.vec_env import DummyVecEnv
 from ncbf_gym import ConfigError
 from ncbf_gym.envs.vector import ACCVectorEnv
 from ncbf_gym.registration import ACC_ID, ACC_NCBF_ID
-from ncbf_gym.sb3 import SB3VecEnv
+from ncbf_gym.sb3 import SB3VecEnv, _row_dicts
 from ncbf_gym.wrappers import VectorSafetyFilterWrapper
 
 KEYS = ("cost", "collision", "u", "TimeLimit.truncated")
@@ -77,3 +77,30 @@ def test_public_names_are_exported():
         assert name in ncbf_gym.__all__ and hasattr(ncbf_gym, name), name
     venv = ncbf_gym.VectorSafetyFilterWrapper(ncbf_gym.ACCVectorEnv(4))  # the sb3 example
     assert isinstance(SB3VecEnv(venv).reset(), np.ndarray)
+
+
+@pytest.mark.parametrize(
+    "keys",
+    [
+        ("cost", "safety/u_safe", "TimeLimit.truncated"),
+        ("it's", 'say "x"', "back\\slash", "new\nline", "", "v0", "template", "out"),
+        (3, "mixed", (1, 2)),  # keys that are not strings: no generated code
+        ("only",),
+    ],
+)
+def test_row_dicts_are_the_rows_zipped_with_the_keys(keys):
+    # The generated function against the plain construction, on keys that a generated
+    # source could get wrong (quotes, escapes, the function's own names) and on
+    # non-string keys; the dicts must be separate objects (SB3 adds keys to them).
+    rng = np.random.default_rng(1)
+    columns = [rng.normal(size=5).tolist() for _ in keys]
+    rows = _row_dicts(tuple(keys))(columns)
+    expected = [dict(zip(keys, row, strict=True)) for row in zip(*columns, strict=True)]
+    assert rows == expected
+    assert [list(r) for r in rows] == [list(keys)] * 5  # the keys' order
+    assert len({id(r) for r in rows}) == 5
+    rows[0]["terminal_observation"] = 1.0
+    assert "terminal_observation" not in rows[1]
+    if len(keys) > 1:
+        with pytest.raises(ValueError):  # a column of another length
+            _row_dicts(tuple(keys))([*columns[:-1], columns[-1][:4]])
