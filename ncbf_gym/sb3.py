@@ -48,10 +48,11 @@ def _row_dicts(keys: tuple[str, ...]) -> Callable[[list[list[Any]]], list[dict[s
 
     The function is generated (the way ``dataclasses`` generates ``__init__``) with the
     keys as constants: each row's dict is a copy of a dict of those keys (one allocation
-    at its final size) whose values are then stored key by key. On the 35 keys of a
-    filtered env's record that is about three times fewer instructions than
-    ``dict(zip(keys, row))``, which makes a pair tuple per key and grows the dict as it
-    goes (a dict display is built in chunks of 16 keys, merged: no faster).
+    at its final size) whose values are then stored key by key. With the 35 keys of a
+    filtered env that took 104k fewer instructions per step of 16 environments (counted
+    with callgrind) than ``dict(zip(keys, row))``, which makes a pair tuple per key and
+    grows the dict as it goes; a dict display, which CPython builds in chunks of 16 keys
+    merged one into the next, took as many as ``dict(zip(...))``.
     """
     if not all(type(key) is str for key in keys):  # no literal in a generated function
         return lambda columns: [
