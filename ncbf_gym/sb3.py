@@ -24,6 +24,7 @@ as Python scalars, plus ``TimeLimit.truncated`` and, at an episode's end,
 from __future__ import annotations
 
 import functools
+import sys
 from collections.abc import Callable, Sequence
 from typing import Any
 
@@ -38,40 +39,43 @@ __all__ = ["SB3VecEnv"]
 
 @functools.cache
 def _mask_of(key: str) -> str:
-    """The name of ``key``'s mask in Gymnasium's vector ``info`` (one string per key)."""
-    return "_" + key
+    """The name of ``key``'s mask in Gymnasium's vector ``info``, interned: the same string
+    object as the filter's mask names (``wrappers``), so that a lookup matches it by
+    identity instead of comparing the characters."""
+    return sys.intern("_" + key)
 
 
 @functools.lru_cache(maxsize=64)
-def _row_dicts(keys: tuple[str, ...]) -> Callable[[list[list[Any]]], list[dict[str, Any]]]:
+def _row_dicts(keys: tuple[Any, ...]) -> Callable[[list[list[Any]]], list[dict[Any, Any]]]:
     """``rows(columns)``: one dict ``{keys[j]: columns[j][i]}`` per row ``i``.
 
-    The function is generated (the way ``dataclasses`` generates ``__init__``) with the
-    keys as constants: each row's dict is a copy of a dict of those keys (one allocation
-    at its final size) whose values are then stored key by key. With the 35 keys of a
-    filtered env that took 104k fewer instructions per step of 16 environments (counted
-    with callgrind) than ``dict(zip(keys, row))``, which makes a pair tuple per key and
-    grows the dict as it goes; a dict display, which CPython builds in chunks of 16 keys
-    merged one into the next, took as many as ``dict(zip(...))``.
+    The function is generated (the way ``dataclasses`` generates ``__init__``), with the
+    key objects themselves bound as closure variables: each row's dict is a copy of a dict
+    of those keys (one allocation at its final size) whose values are then stored key by
+    key, each store finding its key by identity. With the 35 keys of a filtered env that
+    took 104k fewer instructions per step of 16 environments (counted with callgrind)
+    than ``dict(zip(keys, row))``, which makes a pair tuple per key and grows the dict as
+    it goes; a dict display, which CPython builds in chunks of 16 keys merged one into the
+    next, took as many as ``dict(zip(...))``, and string literals in the source (not
+    interned when they hold a ``/``) cost a comparison of the characters per store.
     """
-    if not all(type(key) is str for key in keys):  # no literal in a generated function
-        return lambda columns: [
-            dict(zip(keys, row, strict=True)) for row in zip(*columns, strict=True)
-        ]
     names = [f"v{j}" for j in range(len(keys))]
-    stores = "".join(f"        d[{k!r}] = {n}\n" for k, n in zip(keys, names, strict=True))
+    bound = [f"k{j}" for j in range(len(keys))]
+    stores = "".join(f"            d[{k}] = {n}\n" for k, n in zip(bound, names, strict=True))
     source = (
-        "def rows(columns):\n"
-        "    out = []\n"
-        f"    for {', '.join(names)}, in zip(*columns, strict=True):\n"
-        "        d = template.copy()\n"
+        f"def make(template, {''.join(k + ', ' for k in bound)}):\n"
+        "    def rows(columns):\n"
+        "        out = []\n"
+        f"        for {''.join(n + ', ' for n in names)}in zip(*columns, strict=True):\n"
+        "            d = template.copy()\n"
         f"{stores}"
-        "        out.append(d)\n"
-        "    return out\n"
+        "            out.append(d)\n"
+        "        return out\n"
+        "    return rows\n"
     )
-    namespace: dict[str, Any] = {"template": dict.fromkeys(keys)}
+    namespace: dict[str, Any] = {}
     exec(compile(source, f"<SB3VecEnv rows of {len(keys)} keys>", "exec"), namespace)
-    return namespace["rows"]
+    return namespace["make"](dict.fromkeys(keys), *keys)
 
 
 class SB3VecEnv(VecEnv):

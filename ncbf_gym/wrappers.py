@@ -44,6 +44,7 @@ from __future__ import annotations
 import inspect
 import math
 import os
+import sys
 from typing import Any
 
 import gymnasium as gym
@@ -69,8 +70,9 @@ __all__ = [
     "EPISODE_KEYS",
 ]
 
-_MASKS = {key: "_" + key for key in record.KEYS}
-"""The name of each record key's mask in Gymnasium's vector ``info`` (made once)."""
+_MASKS = {key: sys.intern("_" + key) for key in record.KEYS}
+"""The name of each record key's mask in Gymnasium's vector ``info``, made once and
+interned (the same objects as ``ncbf_gym.sb3``'s, so that its lookups match by identity)."""
 _FILTER_OPTIONS = (
     "hocbf_gains",
     "headway_time",
