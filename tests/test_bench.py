@@ -6,18 +6,25 @@ import json
 import math
 import statistics
 
+import numpy as np
 import pytest
 
 from ncbf_gym import ConfigError
 from ncbf_gym.cli import main
+from ncbf_gym.envs.acc import ACCEnv
 from ncbf_gym.experiments.bench import (
     GOALS,
     BenchConfig,
+    SolverOnly,
     _per_call_sampler,
+    _verdicts,
+    median_interval,
+    paired_interval,
     paired_quartiles,
     run_bench,
     write_bench,
 )
+from ncbf_gym.wrappers import SafetyFilterWrapper
 
 TINY = BenchConfig(
     repeats=2,
@@ -123,6 +130,7 @@ def test_ratios_are_computed_from_this_run(result):
         op, bound = README_GOALS[name]
         met = r[name] <= bound if op == "<=" else r[name] >= bound
         assert goal["verdict"] == ("met" if met else "missed"), name
+        assert goal["interval"] is None  # one PPO turn, two backend turns: no 95 % interval
         assert (goal["op"], goal["bound"]) == (op, bound) and math.isfinite(r[name])
 
 
@@ -137,6 +145,41 @@ def test_the_ppo_spread_is_the_quartiles_of_the_per_turn_ratios(result):
         assert paired_quartiles(ppo[num], ppo[den]) == pytest.approx((q1, q3), rel=1e-12)
     two = {"samples_s": [1.0, 2.0, 3.0, 4.0, 5.0]}, {"samples_s": [1.0, 1.0, 1.0, 1.0, 1.0]}
     assert paired_quartiles(*two) == (2.0, 4.0)  # by hand
+
+
+@pytest.mark.parametrize("n", [6, 7, 11, 24, 48, 101])
+def test_the_median_interval_is_scipys_sign_test_interval(n):
+    # scipy's quantile_test inverts the binomial sign test: its interval of the median at
+    # 95 % is the reference; below 6 samples no pair of order statistics reaches 95 %.
+    stats = pytest.importorskip("scipy.stats")
+    x = np.random.default_rng(n).normal(size=n)
+    ci = stats.quantile_test(x, q=0.0, p=0.5).confidence_interval(0.95)
+    assert median_interval(x.tolist()) == (ci.low, ci.high)
+    assert median_interval(x[:5].tolist()) is None
+    sorted_x = np.sort(x)
+    if n == 24:  # by hand: 2 P(B <= 6) = 0.0227 <= 0.05 < 2 P(B <= 7) = 0.0639
+        assert median_interval(x.tolist()) == (sorted_x[6], sorted_x[17])
+
+
+def test_a_paired_interval_holds_the_median_and_decides_the_verdict():
+    num = {"samples_s": [1.0, 1.1, 0.9, 1.05, 0.95, 1.0, 1.02, 0.98, 1.2, 0.8]}
+    den = {"samples_s": [1.0] * 10}
+    # n = 10: 2 P(B <= 1) = 22/1024 <= 0.05 < 2 P(B <= 2) = 112/1024, so j = 2: the 2nd
+    # and the 9th of the sorted ratios 0.8, 0.9, ..., 1.1, 1.2
+    assert paired_interval(num, den) == (0.9, 1.1)
+    ratios = dict.fromkeys(GOALS)
+    ratios.update(ppo_filter_ratio=0.975, ppo_filter_ratio_single_env=0.96)
+    intervals = {"ppo_filter_ratio": (0.96, 0.99), "ppo_filter_ratio_single_env": (0.95, 0.969)}
+    verdicts = _verdicts(ratios, intervals)
+    assert verdicts["ppo_filter_ratio"] == "undecided"  # the interval holds 0.97
+    assert verdicts["ppo_filter_ratio_single_env"] == "missed"  # all of it below
+    ratios["certify_one_state_s"] = 1.5e-6  # no interval: by the figure alone
+    assert _verdicts(ratios, {"ppo_filter_ratio": (0.971, 0.99)}) == {
+        **dict.fromkeys(GOALS, "not measured"),
+        "ppo_filter_ratio": "met",
+        "ppo_filter_ratio_single_env": "missed",
+        "certify_one_state_s": "met",
+    }
 
 
 def test_a_per_call_sample_lasts_20_ms_of_warm_passes():
@@ -175,11 +218,6 @@ def test_bad_config_and_backend_names(tmp_path):
 def test_the_solver_only_floor_drives_the_filtered_trajectory():
     """``scalar+solver`` does the filter's work (the same actions reach the env) minus
     the wrapper's record, so that it is a floor of the filtered step."""
-    import numpy as np
-
-    from ncbf_gym.envs.acc import ACCEnv
-    from ncbf_gym.experiments.bench import SolverOnly
-    from ncbf_gym.wrappers import SafetyFilterWrapper
 
     floor, wrapped = SolverOnly(), SafetyFilterWrapper(ACCEnv())
     floor.reset(seed=3)

@@ -36,7 +36,7 @@ import subprocess
 import sys
 import tempfile
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -105,9 +105,12 @@ class BenchConfig:
             short samples would measure the reset's wake rather than the steady rate).
         sync_envs: ``num_envs`` of the ``SyncVectorEnv`` measurements.
         ppo_timesteps: Timesteps of each PPO model, in iterations of 2048 that the
-            models take in turns (each iteration is one sample; 0: no PPO). 24 iterations:
-            one iteration's rate spreads by a fifth on this machine, against a filter
-            that costs a few percent of a PPO env-step.
+            models take in turns (each iteration is one sample, after an untimed one; 0:
+            no PPO). 48 iterations: one turn's ratio with / without the filter strays by
+            about 4 % from their median on this 2-core machine (first to third quartile
+            0.946-0.980 in one run), against a filter that costs about 3 % of a PPO
+            env-step; the median's 95 % interval of 48 turns runs from about their 35th
+            to their 67th percentile.
     """
 
     repeats: int = 5
@@ -116,7 +119,7 @@ class BenchConfig:
     vector_sizes: tuple[int, ...] = (1, 64, 1024, 16384)
     vector_env_steps: int = 2_000_000
     sync_envs: int = 64
-    ppo_timesteps: int = 49152
+    ppo_timesteps: int = 98304
 
     @classmethod
     def quick(cls) -> BenchConfig:
@@ -225,6 +228,43 @@ def paired_quartiles(num: dict[str, Any], den: dict[str, Any]) -> tuple[float, f
     far one turn's ratio strays from their median on this machine."""
     q1, q3 = np.percentile(_turn_ratios(num, den), [25.0, 75.0])
     return float(q1), float(q3)
+
+
+LEVEL = 0.95
+"""Confidence level of :func:`median_interval` in the report and the verdicts."""
+
+
+def median_interval(samples: Sequence[float], level: float = LEVEL) -> tuple[float, float] | None:
+    """The distribution-free confidence interval of the median of ``samples``.
+
+    The order statistics ``x_(j)`` and ``x_(n+1-j)`` (1-based) for the largest ``j`` with
+    ``2 P(B <= j - 1) <= 1 - level``, ``B ~ Binomial(n, 1/2)``: whatever the samples'
+    distribution, the interval holds the true median with probability at least ``level``
+    (the sign test's interval; e.g. ``j = 7`` of 24 samples, coverage 0.977).
+
+    Args:
+        samples: Independent samples.
+        level: The confidence level, in (0, 1).
+
+    Returns:
+        ``(low, high)``, or None when there are too few samples for an interval at
+        ``level`` (fewer than 6 at 0.95).
+    """
+    x = sorted(samples)
+    n = len(x)
+    below, j = 0.0, 0  # below = P(B <= j - 1)
+    while j < n and 2.0 * (below + math.comb(n, j) / 2.0**n) <= 1.0 - level:
+        below += math.comb(n, j) / 2.0**n
+        j += 1
+    if j == 0:
+        return None
+    return x[j - 1], x[n - j]
+
+
+def paired_interval(num: dict[str, Any], den: dict[str, Any]) -> tuple[float, float] | None:
+    """The :data:`LEVEL` confidence interval (:func:`median_interval`) of the median of the
+    per-turn ratios of :func:`paired_ratio`, or None with too few turns."""
+    return median_interval(_turn_ratios(num, den).tolist())
 
 
 def _states(n: int, seed: int = 0) -> np.ndarray:
@@ -465,6 +505,7 @@ def bench_ppo(cfg: BenchConfig) -> dict[str, Any]:
     out: dict[str, Any] = {
         "timesteps": cycles * rollout,
         "iterations": cycles,
+        "untimed_iterations": 1,
         "threads": 1,
         "vector_envs": 16,
     }
@@ -496,6 +537,8 @@ def bench_ppo(cfg: BenchConfig) -> dict[str, Any]:
         first[key] = False
         return (_clock() - t0) / rollout
 
+    for key in models:  # untimed: the first iteration sets up the logger and the kernels
+        iteration(key)
     samples = _interleaved({key: functools.partial(iteration, key) for key in models}, cycles)
     for key, model in models.items():
         out[key] = _figure(samples[key])
@@ -541,15 +584,44 @@ def _ratios(backends: dict, envs: dict, ppo: dict, startup: dict) -> dict[str, f
     return ratios
 
 
-def _verdicts(ratios: dict[str, float | None]) -> dict[str, str]:
+def _intervals(backends: dict, ppo: dict) -> dict[str, tuple[float, float] | None]:
+    """The :data:`LEVEL` confidence intervals of the goals that are paired ratios (None:
+    too few turns, or not measured)."""
+    intervals: dict[str, tuple[float, float] | None] = dict.fromkeys(_PAIRED_GOALS)
+    if "proxqp" in backends:
+        proxqp, analytic = backends["proxqp"], backends["analytic"]
+        intervals["analytic_vs_proxqp"] = paired_interval(proxqp["solver_s"], analytic["solver_s"])
+    if "ppo" in ppo:
+        intervals["ppo_filter_ratio"] = paired_interval(
+            ppo["ppo[vector]"], ppo["ppo[vector]+filter"]
+        )
+        intervals["ppo_filter_ratio_single_env"] = paired_interval(ppo["ppo"], ppo["ppo+filter"])
+    return intervals
+
+
+_PAIRED_GOALS = ("analytic_vs_proxqp", "ppo_filter_ratio", "ppo_filter_ratio_single_env")
+"""The goals whose figure is a median of per-turn ratios, with a confidence interval."""
+
+
+def _verdicts(
+    ratios: dict[str, float | None], intervals: dict[str, tuple[float, float] | None]
+) -> dict[str, str]:
+    """``met`` or ``missed`` by the figure; for a paired ratio whose confidence interval
+    holds the bound, ``undecided``: the run cannot tell which side the true ratio is on."""
     verdicts = {}
     for name, (op, bound, _) in GOALS.items():
         value = ratios.get(name)
+
+        def meets(x: float, op: str = op, bound: float = bound) -> bool:
+            return x <= bound if op == "<=" else x >= bound
+
+        interval = intervals.get(name)
         if value is None:
             verdicts[name] = "not measured"
+        elif interval is not None and meets(interval[0]) != meets(interval[1]):
+            verdicts[name] = "undecided"
         else:
-            ok = value <= bound if op == "<=" else value >= bound
-            verdicts[name] = "met" if ok else "missed"
+            verdicts[name] = "met" if meets(value) else "missed"
     return verdicts
 
 
@@ -631,6 +703,8 @@ def run_bench(cfg: BenchConfig | None = None, backends: list[str] | None = None)
     ppo_figures = bench_ppo(cfg)
     startup = bench_startup()
     ratios = _ratios(backend_figures, env_figures, ppo_figures, startup)
+    intervals = _intervals(backend_figures, ppo_figures)
+    verdicts = _verdicts(ratios, intervals)
     return {
         "machine": machine(),
         "config": dataclasses.asdict(cfg),
@@ -641,10 +715,15 @@ def run_bench(cfg: BenchConfig | None = None, backends: list[str] | None = None)
         "startup": startup,
         "ratios": ratios,
         "goals": {
-            name: {"op": op, "bound": bound, "meaning": meaning, "verdict": verdict}
-            for (name, (op, bound, meaning)), verdict in zip(
-                GOALS.items(), _verdicts(ratios).values(), strict=True
-            )
+            name: {
+                "op": op,
+                "bound": bound,
+                "meaning": meaning,
+                "interval": intervals.get(name),
+                "level": LEVEL,
+                "verdict": verdicts[name],
+            }
+            for name, (op, bound, meaning) in GOALS.items()
         },
     }
 
@@ -711,7 +790,8 @@ def markdown(result: dict) -> str:
         "",
         "One `gym.make` env, or 16 batched envs through `ncbf_gym.sb3.SB3VecEnv`; "
         f"{ppo.get('timesteps', 0)} timesteps per model, in {ppo.get('iterations', 0)} PPO "
-        "iterations that the four models take in turns (each iteration is a sample).",
+        "iterations that the four models take in turns (each iteration is a sample), "
+        "after one untimed iteration of each.",
         "",
     ]
     if "skipped" in ppo:
@@ -741,11 +821,22 @@ def markdown(result: dict) -> str:
             f"Warm numba cache: {start['warm_s']:.2f} s; cold (an empty cache, every kernel "
             f"compiled, as the first run after an install): {start['cold_s']:.1f} s.",
         ]
-    lines += ["", "## Goals (figures of this run)", "", "| goal | value | bound | verdict |"]
-    lines.append("|---|---|---|---|")
+    lines += [
+        "",
+        "## Goals (figures of this run)",
+        "",
+        f"A paired ratio's {LEVEL:.0%} confidence interval of the median over the turns "
+        "(the sign test's, distribution-free) is given in brackets when the run has turns "
+        "enough; the verdict is `undecided` when the interval holds the bound.",
+        "",
+        "| goal | value | bound | verdict |",
+        "|---|---|---|---|",
+    ]
     for name, g in result["goals"].items():
         value = result["ratios"][name]
         shown = "-" if value is None else f"{value:.3g}"
+        if g.get("interval") is not None:
+            shown += " [{:.3g}, {:.3g}]".format(*g["interval"])
         lines.append(f"| {g['meaning']} | {shown} | {g['op']} {g['bound']:g} | {g['verdict']} |")
     r = result["ratios"]
     if r.get("certify_proxqp_vs_analytic") is not None:
