@@ -884,6 +884,8 @@ def _cmd_bench(args: argparse.Namespace) -> int:
     for name, goal in result["goals"].items():
         value = result["ratios"][name]
         shown = "not measured" if value is None else f"{value:.3g}"
+        if goal.get("interval") is not None:  # a paired ratio's interval of its median
+            shown += " [{:.3g}, {:.3g}]".format(*goal["interval"])
         lines.append(
             f"  {goal['meaning']}: {shown} ({goal['op']} {goal['bound']:g}: {goal['verdict']})"
         )
