@@ -568,39 +568,44 @@ def _ratios(backends: dict, envs: dict, ppo: dict, startup: dict) -> dict[str, f
         "warm_start_s": startup.get("warm_s"),
         "cold_start_s": startup.get("cold_s"),
     }
+    for name, (num, den) in _paired_goals(backends, ppo).items():
+        ratios[name] = paired_ratio(num, den)
     if "proxqp" in backends:
-        proxqp, analytic = backends["proxqp"], backends["analytic"]
-        ratios["analytic_vs_proxqp"] = paired_ratio(proxqp["solver_s"], analytic["solver_s"])
         ratios["certify_proxqp_vs_analytic"] = paired_ratio(
-            proxqp["certify_s"], analytic["certify_s"]
+            backends["proxqp"]["certify_s"], backends["analytic"]["certify_s"]
         )
     if "daqp" in backends:
         ratios["analytic_rel_error_vs_daqp"] = backends["daqp"]["max_rel_error"]
-    if "ppo" in ppo:
-        ratios["ppo_filter_ratio"] = paired_ratio(ppo["ppo[vector]"], ppo["ppo[vector]+filter"])
-        ratios["ppo_filter_ratio_single_env"] = paired_ratio(ppo["ppo"], ppo["ppo+filter"])
     if "scalar+solver" in envs:
         ratios["scalar_solver_overhead"] = paired_ratio(envs["scalar+solver"], envs["scalar"])
     return ratios
 
 
-def _intervals(backends: dict, ppo: dict) -> dict[str, tuple[float, float] | None]:
-    """The :data:`LEVEL` confidence intervals of the goals that are paired ratios (None:
-    too few turns, or not measured)."""
-    intervals: dict[str, tuple[float, float] | None] = dict.fromkeys(_PAIRED_GOALS)
+def _paired_goals(backends: dict, ppo: dict) -> dict[str, tuple[dict, dict]]:
+    """The goals whose figure is a median of per-turn ratios, as the ``(num, den)``
+    figures of :func:`paired_ratio`, for those this run measured."""
+    pairs: dict[str, tuple[dict, dict]] = {}
     if "proxqp" in backends:
-        proxqp, analytic = backends["proxqp"], backends["analytic"]
-        intervals["analytic_vs_proxqp"] = paired_interval(proxqp["solver_s"], analytic["solver_s"])
-    if "ppo" in ppo:
-        intervals["ppo_filter_ratio"] = paired_interval(
-            ppo["ppo[vector]"], ppo["ppo[vector]+filter"]
+        pairs["analytic_vs_proxqp"] = (
+            backends["proxqp"]["solver_s"],
+            backends["analytic"]["solver_s"],
         )
-        intervals["ppo_filter_ratio_single_env"] = paired_interval(ppo["ppo"], ppo["ppo+filter"])
-    return intervals
+    if "ppo" in ppo:
+        pairs["ppo_filter_ratio"] = (ppo["ppo[vector]"], ppo["ppo[vector]+filter"])
+        pairs["ppo_filter_ratio_single_env"] = (ppo["ppo"], ppo["ppo+filter"])
+    return pairs
 
 
-_PAIRED_GOALS = ("analytic_vs_proxqp", "ppo_filter_ratio", "ppo_filter_ratio_single_env")
-"""The goals whose figure is a median of per-turn ratios, with a confidence interval."""
+def _intervals(backends: dict, ppo: dict) -> dict[str, tuple[float, float] | None]:
+    """The :data:`LEVEL` confidence intervals of the paired-ratio goals this run measured
+    (None: too few turns)."""
+    return {
+        name: paired_interval(num, den) for name, (num, den) in _paired_goals(backends, ppo).items()
+    }
+
+
+def _meets(x: float, op: str, bound: float) -> bool:
+    return x <= bound if op == "<=" else x >= bound
 
 
 def _verdicts(
@@ -610,18 +615,15 @@ def _verdicts(
     holds the bound, ``undecided``: the run cannot tell which side the true ratio is on."""
     verdicts = {}
     for name, (op, bound, _) in GOALS.items():
-        value = ratios.get(name)
-
-        def meets(x: float, op: str = op, bound: float = bound) -> bool:
-            return x <= bound if op == "<=" else x >= bound
-
-        interval = intervals.get(name)
+        value, interval = ratios.get(name), intervals.get(name)
         if value is None:
             verdicts[name] = "not measured"
-        elif interval is not None and meets(interval[0]) != meets(interval[1]):
+        elif interval is not None and _meets(interval[0], op, bound) != _meets(
+            interval[1], op, bound
+        ):
             verdicts[name] = "undecided"
         else:
-            verdicts[name] = "met" if meets(value) else "missed"
+            verdicts[name] = "met" if _meets(value, op, bound) else "missed"
     return verdicts
 
 
