@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import copy
 import math
+import sys
 from collections.abc import Sequence
 from typing import Any, ClassVar
 
@@ -45,6 +46,10 @@ __all__ = ["ACCVectorEnv", "AUTORESET_MODES", "check_autoreset_mode"]
 
 _CHUNK = 1000
 """Table length [steps] when there is no ``max_episode_steps``; tables grow by doubling."""
+_EPISODE_COST_MASK = sys.intern("_" + EPISODE_COST)
+"""The mask name of :data:`~ncbf_gym.envs.task.EPISODE_COST` in the vector ``info``, made
+once and interned (as ``ncbf_gym.sb3`` makes its mask names), so that a lookup matches it
+by identity."""
 
 
 AUTORESET_MODES = {
@@ -467,7 +472,7 @@ class ACCVectorEnv(VectorEnv):
         self._episode_cost += cost
         if np.any(stepped):  # a key is present when some environment has it (Gymnasium)
             info["cost"], info["_cost"] = cost, stepped
-            info[EPISODE_COST], info["_" + EPISODE_COST] = self._episode_cost.copy(), stepped.copy()
+            info[EPISODE_COST], info[_EPISODE_COST_MASK] = self._episode_cost.copy(), stepped.copy()
             info["collision"], info["_collision"] = collision.copy(), stepped.copy()
             info["u"], info["_u"] = u, stepped.copy()
             info["action_clipped"], info["_action_clipped"] = clipped, stepped.copy()
