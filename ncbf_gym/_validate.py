@@ -38,12 +38,33 @@ def nonnegative_array(name: str, value: object) -> np.ndarray:
 
 
 def broadcast(**arrays: np.ndarray) -> list[np.ndarray]:
-    """Broadcast named arrays together, naming their shapes when they do not fit."""
+    """Broadcast named arrays together (read-only views of them), naming their shapes when
+    they do not fit.
+
+    ``np.broadcast_to`` rather than ``np.broadcast_arrays``, whose views numpy warns about
+    (a ``FutureWarning``) when their writeable flag is read, as numba and
+    :func:`flat_broadcast` read it.
+    """
     try:
-        return list(np.broadcast_arrays(*arrays.values()))
+        shape = np.broadcast_shapes(*(np.shape(a) for a in arrays.values()))
+        return [np.broadcast_to(a, shape) for a in arrays.values()]
     except ValueError as exc:
         shapes = {k: np.shape(v) for k, v in arrays.items()}
         raise InputError(f"shapes do not broadcast together: {shapes}") from exc
+
+
+def flat_broadcast(arr: np.ndarray, shape: tuple[int, ...]) -> np.ndarray:
+    """``arr`` broadcast to ``shape``, as a flat, C-contiguous, writeable float64 array for a
+    compiled kernel: ``arr`` itself, flattened, when it is one already, else a copy.
+
+    Never a view made by ``np.broadcast_arrays``: numba reads the writeable flag of an
+    array it types, and on such a view numpy warns (a ``FutureWarning``: those views will
+    become read-only).
+    """
+    if arr.shape == shape and arr.dtype == np.float64 and arr.flags.c_contiguous:
+        if arr.flags.writeable:  # a read-only one is copied: the kernels take writeable ones
+            return arr.reshape(-1)
+    return np.array(np.broadcast_to(arr, shape), dtype=np.float64, order="C").reshape(-1)
 
 
 def choice(kind: str, value: object, valid: tuple) -> object:

@@ -24,6 +24,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from ncbf_gym._validate import flat_broadcast
 from ncbf_gym.core import clf as clf_kernel
 from ncbf_gym.core.barriers import BRAKING, HEADWAY, HOCBF, SAMPLED, Barrier, get_barrier
 from ncbf_gym.core.barriers.base import K_SIZE, lie_many
@@ -71,9 +72,9 @@ class Lie(NamedTuple):
 
 
 def _evaluate(fn, k: np.ndarray, v, z, v_lead, params: ACCParams) -> Lie:
-    arrays = np.broadcast_arrays(*(np.asarray(a, dtype=np.float64) for a in (v, z, v_lead)))
-    shape = arrays[0].shape
-    flat = [np.ascontiguousarray(a).reshape(-1) for a in arrays]
+    arrays = [np.asarray(a, dtype=np.float64) for a in (v, z, v_lead)]
+    shape = np.broadcast_shapes(*(a.shape for a in arrays))
+    flat = [flat_broadcast(a, shape) for a in arrays]
     out = np.empty((3, flat[0].size))
     lie_many(fn)(*flat, model_of(params), k, out)
     return Lie(*(row.reshape(shape) for row in out))

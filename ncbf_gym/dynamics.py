@@ -20,6 +20,7 @@ import math
 import numpy as np
 
 from ncbf_gym._compiled import entry_point
+from ncbf_gym._validate import flat_broadcast
 from ncbf_gym.core import model as kernel
 from ncbf_gym.errors import InputError
 from ncbf_gym.params import ACCParams
@@ -130,17 +131,16 @@ def step(
             _not_finite(v, z, v_lead, u, lead)
         v1, dist = _PERIOD(float(v), float(u), dt, m)
         return v1, z + lead - dist, dist
-    v, z, v_lead, u = np.broadcast_arrays(
-        *(np.asarray(a, dtype=np.float64) for a in (v, z, v_lead, u))
-    )
+    arrays = [np.asarray(a, dtype=np.float64) for a in (v, z, v_lead, u)]
+    v, z, v_lead, u = np.broadcast_arrays(*arrays)
     lead = v_lead * dt if lead_distance is None else np.asarray(lead_distance, np.float64)
     with np.errstate(invalid="ignore", over="ignore"):
         total = v + z + u + lead
     if not np.isfinite(total).all():
         _not_finite(v, z, v_lead, u, lead)
     shape = v.shape
-    flat_v = np.ascontiguousarray(v).reshape(-1)
-    flat_u = np.ascontiguousarray(u).reshape(-1)
+    flat_v = flat_broadcast(arrays[0], shape)
+    flat_u = flat_broadcast(arrays[3], shape)
     v1 = np.empty_like(flat_v)
     dist = np.empty_like(flat_v)
     loop = kernel.step_many_threads if flat_v.size >= kernel.THREADS_FROM else kernel.step_many

@@ -1,13 +1,15 @@
 """SafetyFilter: results, fault handling of numeric backends, bad input, and safety counts."""
 
 import math
+import warnings
 
 import numpy as np
 import pytest
 from helpers import random_states
 
-from ncbf_gym import ConfigError, InputError, NCBFError, SafetyFilter, SolverError
+from ncbf_gym import ConfigError, InputError, NCBFError, SafetyFilter, SolverError, barriers
 from ncbf_gym.dynamics import step
+from ncbf_gym.experiments import feasibility
 from ncbf_gym.experiments.reproduce import filter_check
 from ncbf_gym.filter import INTERVENTION_TOL
 from ncbf_gym.filter.backends import QPBackend
@@ -160,6 +162,32 @@ def test_bad_input_raises_a_clear_error(args, match):
     with pytest.raises(InputError, match=match) as info:
         SafetyFilter().certify(*args)
     assert isinstance(info.value, NCBFError)
+
+
+@pytest.mark.parametrize("n", [1, 3])
+def test_scalars_broadcast_against_arrays_give_the_states_written_out(n, params):
+    """Scalars next to an array of ``n`` states (broadcast: stride-0 views, contiguous when
+    ``n = 1``) give what the same states written out as full arrays give, with no warning
+    (numpy warns when the flags of a ``np.broadcast_arrays`` view are read)."""
+    v = np.linspace(8.0, 14.0, n)
+    full = {"z": np.full(n, 30.0), "v_lead": np.full(n, 13.0), "u": np.full(n, 2000.0)}
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        mixed = SafetyFilter().certify(v, 30.0, 13.0, 2000.0)
+        mixed_guard = barriers.sampled_guard(v, 30.0, 13.0, params)
+        mixed_step = step(v, 30.0, 13.0, 2000.0, params)
+        mixed_theorem = feasibility.theorem2(v, 30.0, 13.0, params)
+    written = SafetyFilter().certify(v, full["z"], full["v_lead"], full["u"])
+    np.testing.assert_array_equal(mixed.u, written.u)
+    np.testing.assert_array_equal(
+        mixed_guard.h, barriers.sampled_guard(v, full["z"], full["v_lead"], params).h
+    )
+    written_step = step(v, full["z"], full["v_lead"], full["u"], params)
+    for a, b in zip(mixed_step, written_step, strict=True):
+        np.testing.assert_array_equal(a, b)
+    np.testing.assert_array_equal(
+        mixed_theorem.holds, feasibility.theorem2(v, full["z"], full["v_lead"], params).holds
+    )
 
 
 # ---------------------------------------------------------------------- safety counts
